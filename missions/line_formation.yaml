@@ -1,0 +1,37 @@
+# Default mission: five multicopters take off, form a row at 90° to the approach
+# line, fly ~240 m to the target and land there. Distances in metres in a local
+# east/north frame anchored at `home`; angles need a unit (deg or rad).
+name: line_formation
+description: Five drones fly a 10 m row formation to a target 240 m away.
+
+home: {lat: 47.397742, lon: 8.545594, alt: 488.0}
+
+vehicles:
+  count: 5                        # system ids 1..5
+  start_region: {x: [0, 30], y: [0, 30], seed: 7}
+
+formation:
+  shape: row                      # row (leader at one end) or centred
+  spacing: 10.0                   # d
+  angle: 90deg                    # δ_d
+  lambda: 0.5                     # r_r = d - λ
+
+target:
+  position: [210, 120]
+  approach_angle: 0deg            # β_d
+  reach_radius: 5.0               # r^τ
+
+limits:
+  max_speed: 8.0                  # m/s, horizontal
+  max_accel: 4.0                  # m/s²
+
+flight:
+  altitude: 15.0                  # m above home
+  hold_time: 5.0                  # s holding the formation at the target
+  end_action: land                # land | rtl
+
+safety_radius: 2.0                # closer than this is a collision
+
+simulation:
+  duration: 120.0
+  dt: 0.02

@@ -1,0 +1,66 @@
+"""The ``swarm-ctl`` command line: validate, simulate and fly missions.
+
+Every user-facing failure (a bad mission file, a vehicle that refuses) ends as one
+line per problem on stderr and a non-zero exit; tracebacks are for bugs only.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from swarm_ctl.mission import Mission, MissionError, load_mission
+
+EXIT_BAD_INPUT = 2
+
+
+def _load_or_exit(path: str) -> Mission:
+    try:
+        return load_mission(path)
+    except MissionError as exc:
+        for line in exc.problems:
+            click.echo(line, err=True)
+        sys.exit(EXIT_BAD_INPUT)
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="swarm-ctl")
+def main() -> None:
+    """Fly a swarm of PX4 multicopters in collinear formation."""
+
+
+@main.command()
+@click.argument("mission", type=click.Path(dir_okay=False))
+def validate(mission: str) -> None:
+    """Check MISSION; exit 0, or 2 with one line per problem."""
+    m = _load_or_exit(mission)
+    click.echo(f"{mission}: ok ({m.vehicles.n} vehicles, {len(m.obstacles)} obstacles)")
+
+
+@main.command()
+@click.argument("mission", type=click.Path(dir_okay=False))
+@click.option(
+    "--out",
+    "out",
+    type=click.Path(file_okay=False),
+    default=None,
+    help="Output directory (default: runs/simulate/<mission name>).",
+)
+@click.option("--no-progress", is_flag=True, help="Do not draw a progress bar.")
+def simulate(mission: str, out: str | None, no_progress: bool) -> None:
+    """Run MISSION in the fast in-process simulator; write CSV, metrics and plots."""
+    from swarm_ctl.sim import run_simulation
+
+    m = _load_or_exit(mission)
+    out_dir = Path(out) if out else Path("runs") / "simulate" / m.name
+    metrics = run_simulation(m, out_dir, progress=not no_progress)
+    click.echo(f"wrote {out_dir}/trajectory.csv, metrics.json and plots")
+    for key in ("time_to_formation", "final_formation_error", "min_pairwise_distance"):
+        if key in metrics:
+            click.echo(f"  {key}: {metrics[key]}")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

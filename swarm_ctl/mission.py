@@ -1,0 +1,443 @@
+"""Mission files: a validated model of one formation flight.
+
+A mission is YAML (see ``docs/mission-format.md``). :func:`load_mission` parses and
+validates it with pydantic and turns every problem into a :class:`MissionError` whose
+``problems`` are one line each, ``FILE: field.path: what is wrong``, so the CLI can
+print them and exit 2 instead of showing a traceback. The model is the only place that
+knows the file format; the control core gets plain numbers via
+:meth:`Mission.control_params`.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+import yaml
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+from swarm_ctl.control.params import Circle, ControlParams, Obstacle, Polyline
+from swarm_ctl.links import LinkError, parse_link
+
+FloatArray = np.ndarray[Any, np.dtype[np.float64]]
+
+_ANGLE = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(deg|rad)\s*$")
+
+
+def parse_angle(value: object) -> float:
+    """Read ``60deg`` or ``1.047rad`` as radians; a bare number is refused.
+
+    Angles in missions must carry their unit: a bare ``90`` could mean degrees or
+    radians, and guessing wrong turns the formation by a large angle.
+    """
+    if isinstance(value, bool) or not isinstance(value, str | int | float):
+        raise ValueError("an angle is a string with a unit, e.g. 60deg or 1.047rad")
+    if isinstance(value, int | float):
+        raise ValueError(f"angle {value!r} needs a unit: write {value}deg or {value}rad")
+    match = _ANGLE.match(value)
+    if match is None:
+        raise ValueError(f"cannot read angle {value!r}: write e.g. 60deg or 1.047rad")
+    number, unit = float(match.group(1)), match.group(2)
+    return math.radians(number) if unit == "deg" else number
+
+
+Angle = Annotated[float, BeforeValidator(parse_angle)]
+Positive = Annotated[float, Field(gt=0)]
+NonNegative = Annotated[float, Field(ge=0)]
+Point = tuple[float, float]
+
+
+class _Model(BaseModel):
+    """Strict base: unknown keys are errors, numbers are not silently coerced from text."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+
+class Home(_Model):
+    """Geodetic anchor of the mission's local east/north frame."""
+
+    lat: Annotated[float, Field(ge=-90, le=90)] = 47.397742
+    lon: Annotated[float, Field(ge=-180, le=180)] = 8.545594
+    alt: float = 488.0
+
+
+class StartRegion(_Model):
+    """Rectangle in which start positions are drawn, reproducibly from ``seed``."""
+
+    x: Point
+    y: Point
+    seed: int = 0
+    min_spacing: Positive | None = None
+
+    @model_validator(mode="after")
+    def _ordered(self) -> StartRegion:
+        if self.x[0] > self.x[1]:
+            raise ValueError("x must be [min, max]")
+        if self.y[0] > self.y[1]:
+            raise ValueError("y must be [min, max]")
+        return self
+
+
+class VehicleSpec(_Model):
+    """One vehicle: its MAVLink system id, start position and (optionally) its link."""
+
+    id: Annotated[int, Field(ge=1, le=255)]
+    start: Point
+    link: str | None = None
+
+    @field_validator("link")
+    @classmethod
+    def _link_parses(cls, value: str | None) -> str | None:
+        if value is not None:
+            try:
+                parse_link(value)
+            except LinkError as exc:
+                raise ValueError(str(exc)) from None
+        return value
+
+
+class Vehicles(_Model):
+    """Either ``count`` vehicles placed in ``start_region``, or an explicit ``list``."""
+
+    count: Annotated[int, Field(ge=1, le=250)] | None = None
+    start_region: StartRegion | None = None
+    list: tuple[VehicleSpec, ...] | None = None
+
+    @model_validator(mode="after")
+    def _one_form(self) -> Vehicles:
+        if (self.count is None) == (self.list is None):
+            raise ValueError("give either count (with start_region) or list")
+        if self.count is not None and self.start_region is None:
+            raise ValueError("count needs a start_region to place the vehicles")
+        if self.list is not None:
+            if self.start_region is not None:
+                raise ValueError("start_region goes with count, not with list")
+            if not self.list:
+                raise ValueError("list is empty")
+            ids = [v.id for v in self.list]
+            dup = sorted({i for i in ids if ids.count(i) > 1})
+            if dup:
+                raise ValueError(f"duplicate vehicle id(s) {dup}")
+        return self
+
+    @property
+    def n(self) -> int:
+        """Number of vehicles."""
+        return self.count if self.count is not None else len(self.list or ())
+
+
+class Formation(_Model):
+    """Section III: the collinear formation of virtual nodes."""
+
+    shape: Literal["row", "centred"] = "row"
+    spacing: Positive
+    angle: Angle
+    lambda_: Annotated[float, Field(gt=0, alias="lambda")] = 0.5
+
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+
+
+class Target(_Model):
+    """The target, the approach direction β_d and the reach radius r^τ."""
+
+    position: Point
+    approach_angle: Angle
+    reach_radius: Positive
+
+
+class CircleObstacle(_Model):
+    center: Point
+    radius: Positive
+
+
+class PolylineObstacle(_Model):
+    points: Annotated[tuple[Point, ...], Field(min_length=2)]
+
+
+class ObstacleSpec(_Model):
+    """One obstacle: exactly one of ``circle`` or ``polyline``."""
+
+    circle: CircleObstacle | None = None
+    polyline: PolylineObstacle | None = None
+
+    @model_validator(mode="after")
+    def _exactly_one(self) -> ObstacleSpec:
+        if (self.circle is None) == (self.polyline is None):
+            raise ValueError("an obstacle is either circle or polyline")
+        return self
+
+    def to_core(self) -> Obstacle:
+        if self.circle is not None:
+            return Circle(center=self.circle.center, radius=self.circle.radius)
+        assert self.polyline is not None
+        return Polyline(points=self.polyline.points)
+
+
+class Gains(_Model):
+    """Table I of the paper, with its values as defaults (paper units)."""
+
+    k_target: Positive = 9.0
+    k_orientation: Positive = 0.6
+    k_rep1: Positive = 80.0
+    k_rep2: Positive = 12.0
+    k_obs1: Positive = 90.0
+    k_obs2: Positive = 15.0
+    k_node_hold: Positive = 3.0
+    k_node_advance: Positive = 4.0
+    k_node_free: Positive = 9.0
+    k_damp_node: Positive = 1.4
+    k_damp_target: Positive = 1.4
+    k_damp_rep: Positive = 1.4
+    k_damp_obs: Positive = 1.4
+    k_rotation: NonNegative = 10.0
+    obstacle_range: Positive = 25.0
+
+
+class Limits(_Model):
+    """Horizontal speed and acceleration limits of the vehicles."""
+
+    max_speed: Positive = 15.0
+    max_accel: Positive = 50.0
+
+
+class Leader(_Model):
+    """Trap detector of Remark 2: too little progress toward the target for too long."""
+
+    trap_window: Positive = 15.0
+    trap_progress: Positive = 10.0
+    trap_min_factor: Positive = 2.0
+
+
+class Geofence(_Model):
+    """Horizontal polygon (mission frame) and altitude band the setpoints never leave."""
+
+    polygon: Annotated[tuple[Point, ...], Field(min_length=3)] | None = None
+    min_alt: NonNegative = 0.0
+    max_alt: Positive = 120.0
+
+
+class Flight(_Model):
+    """How ``swarm-ctl fly`` flies the mission over MAVLink."""
+
+    altitude: Positive = 10.0
+    layer_step: NonNegative = 0.0
+    control_rate: Annotated[float, Field(ge=2, le=100)] = 20.0
+    hold_time: NonNegative = 5.0
+    end_action: Literal["land", "rtl"] = "land"
+    abort_action: Literal["hold", "land"] = "land"
+    link_timeout: Positive = 1.5
+    min_vehicles: Annotated[int, Field(ge=1)] = 2
+    min_separation: Positive | None = None
+    max_climb: Positive = 3.0
+    geofence: Geofence = Geofence()
+
+
+class Simulation(_Model):
+    """Fast-simulator settings."""
+
+    duration: Positive = 300.0
+    dt: Annotated[float, Field(gt=0, le=0.5)] = 0.02
+    output_interval: Positive = 0.1
+    lag: NonNegative = 0.0
+
+
+class Mission(_Model):
+    """A whole mission file."""
+
+    name: Annotated[str, Field(min_length=1)]
+    description: str = ""
+    home: Home = Home()
+    vehicles: Vehicles
+    formation: Formation
+    target: Target
+    obstacles: tuple[ObstacleSpec, ...] = ()
+    gains: Gains = Gains()
+    limits: Limits = Limits()
+    leader: Leader = Leader()
+    flight: Flight = Flight()
+    safety_radius: Positive = 1.0
+    simulation: Simulation = Simulation()
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Mission:
+        d, lam = self.formation.spacing, self.formation.lambda_
+        if lam >= d:
+            raise ValueError(
+                f"formation.lambda: r_r = spacing - lambda must be > 0 (spacing {d}, lambda {lam})"
+            )
+        if self.safety_radius >= d - lam:
+            raise ValueError(
+                f"safety_radius: {self.safety_radius} must be below the repulsion radius "
+                f"r_r = spacing - lambda = {d - lam:g}"
+            )
+        if self.flight.min_vehicles > self.vehicles.n:
+            raise ValueError(
+                f"flight.min_vehicles: {self.flight.min_vehicles} is more than the "
+                f"{self.vehicles.n} vehicles of the mission"
+            )
+        if self.flight.geofence.min_alt >= self.flight.geofence.max_alt:
+            raise ValueError("flight.geofence: min_alt must be below max_alt")
+        return self
+
+    # -- derived values -------------------------------------------------------------
+
+    def vehicle_ids(self) -> list[int]:
+        """MAVLink system ids, in vehicle order."""
+        if self.vehicles.list is not None:
+            return [v.id for v in self.vehicles.list]
+        return list(range(1, self.vehicles.n + 1))
+
+    def start_positions(self) -> FloatArray:
+        """Start positions (N, 2), east/north metres; random ones reproducibly seeded."""
+        if self.vehicles.list is not None:
+            return np.array([v.start for v in self.vehicles.list], dtype=np.float64)
+        region = self.vehicles.start_region
+        assert region is not None and self.vehicles.count is not None
+        spacing = region.min_spacing or 2.0 * self.safety_radius
+        return sample_starts(region.x, region.y, self.vehicles.count, spacing, region.seed)
+
+    def links(self) -> list[str | None]:
+        """Each vehicle's link URL, or None where the mission names none."""
+        if self.vehicles.list is not None:
+            return [v.link for v in self.vehicles.list]
+        return [None] * self.vehicles.n
+
+    def control_params(self) -> ControlParams:
+        """The plain numbers the control core reads."""
+        g = self.gains
+        return ControlParams(
+            shape=self.formation.shape,
+            spacing=self.formation.spacing,
+            angle=self.formation.angle,
+            lam=self.formation.lambda_,
+            target=self.target.position,
+            approach_angle=self.target.approach_angle,
+            reach_radius=self.target.reach_radius,
+            k_target=g.k_target,
+            k_orientation=g.k_orientation,
+            k_rep1=g.k_rep1,
+            k_rep2=g.k_rep2,
+            k_obs1=g.k_obs1,
+            k_obs2=g.k_obs2,
+            k_node_hold=g.k_node_hold,
+            k_node_advance=g.k_node_advance,
+            k_node_free=g.k_node_free,
+            k_damp_node=g.k_damp_node,
+            k_damp_target=g.k_damp_target,
+            k_damp_rep=g.k_damp_rep,
+            k_damp_obs=g.k_damp_obs,
+            k_rotation=g.k_rotation,
+            obstacle_range=g.obstacle_range,
+            max_speed=self.limits.max_speed,
+            max_accel=self.limits.max_accel,
+            trap_window=self.leader.trap_window,
+            trap_progress=self.leader.trap_progress,
+            trap_min_factor=self.leader.trap_min_factor,
+            obstacles=tuple(o.to_core() for o in self.obstacles),
+        )
+
+
+class MissionError(Exception):
+    """A mission that cannot be flown; ``problems`` holds one line per problem."""
+
+    def __init__(self, problems: list[str]) -> None:
+        super().__init__("\n".join(problems))
+        self.problems = problems
+
+
+def sample_starts(x: Point, y: Point, count: int, min_spacing: float, seed: int) -> FloatArray:
+    """Draw ``count`` start points in the rectangle, at least ``min_spacing`` apart.
+
+    The rule is written down in docs/mission-format.md because the SITL stub applies
+    it independently: the same file must mean the same start positions everywhere.
+    """
+    rng = np.random.default_rng(seed)
+    starts: list[FloatArray] = []
+    for _ in range(100_000):
+        if len(starts) == count:
+            break
+        p = rng.uniform((x[0], y[0]), (x[1], y[1]))
+        if all(float(np.hypot(*(p - q))) >= min_spacing for q in starts):
+            starts.append(p)
+    if len(starts) < count:
+        raise ValueError(
+            f"cannot place {count} vehicles {min_spacing:g} m apart in the start region"
+        )
+    return np.array(starts, dtype=np.float64)
+
+
+def _loc(loc: tuple[int | str, ...]) -> str:
+    """Pydantic's error location as a dotted field path (``obstacles.1.circle.radius``)."""
+    parts = [str(p) for p in loc if p not in ("function-after",)]
+    return ".".join(parts) if parts else "(top level)"
+
+
+def _problems(path: Path, exc: ValidationError) -> list[str]:
+    lines = []
+    for err in exc.errors(include_url=False):
+        msg = err["msg"].removeprefix("Value error, ").removeprefix("Assertion failed, ")
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key"
+        where = _loc(tuple(err["loc"]))
+        # model-level messages that already name their field start with "field:".
+        if where == "(top level)" and ":" in msg.split(" ")[0]:
+            lines.append(f"{path}: {msg}")
+        else:
+            lines.append(f"{path}: {where}: {msg}")
+    return lines
+
+
+def _start_problems(path: Path, mission: Mission) -> list[str]:
+    """Start positions closer than the safety radius are a collision before take-off."""
+    try:
+        starts = mission.start_positions()
+    except ValueError as exc:
+        return [f"{path}: vehicles.start_region: {exc}"]
+    ids = mission.vehicle_ids()
+    diff = starts[:, None, :] - starts[None, :, :]
+    dist = np.hypot(diff[..., 0], diff[..., 1])
+    np.fill_diagonal(dist, np.inf)
+    out = []
+    for i, j in zip(*np.nonzero(np.triu(dist < mission.safety_radius)), strict=True):
+        out.append(
+            f"{path}: vehicles.list: vehicles {ids[i]} and {ids[j]} start {dist[i, j]:.2f} m "
+            f"apart, closer than safety_radius {mission.safety_radius:g}"
+        )
+    return out
+
+
+def load_mission(path: str | Path) -> Mission:
+    """Read and validate a mission file; raise :class:`MissionError` with every problem."""
+    path = Path(path)
+    try:
+        raw = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise MissionError([f"{path}: no such file"]) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise MissionError([f"{path}: cannot read: {exc}"]) from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}: " if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise MissionError([f"{path}: {where}invalid YAML: {problem}"]) from None
+    if not isinstance(raw, dict):
+        raise MissionError([f"{path}: a mission is a mapping of keys (name, vehicles, ...)"])
+    try:
+        mission = Mission.model_validate(raw)
+    except ValidationError as exc:
+        raise MissionError(_problems(path, exc)) from None
+    problems = _start_problems(path, mission)
+    if problems:
+        raise MissionError(problems)
+    return mission

@@ -1,0 +1,160 @@
+"""Mission validation: good files load, bad ones give one clear line per problem."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from swarm_ctl.mission import MissionError, load_mission, parse_angle
+
+ROOT = Path(__file__).resolve().parents[1]
+MISSIONS = sorted((ROOT / "missions").rglob("*.yaml"))
+
+BASE = {
+    "name": "t",
+    "vehicles": {"count": 3, "start_region": {"x": [0, 20], "y": [0, 20], "seed": 1}},
+    "formation": {"spacing": 10, "angle": "90deg"},
+    "target": {"position": [100, 0], "approach_angle": "0deg", "reach_radius": 5},
+}
+
+
+def write(tmp_path: Path, data: object) -> Path:
+    path = tmp_path / "m.yaml"
+    path.write_text(yaml.safe_dump(data) if not isinstance(data, str) else data)
+    return path
+
+
+def problems(tmp_path: Path, data: object) -> list[str]:
+    with pytest.raises(MissionError) as info:
+        load_mission(write(tmp_path, data))
+    return info.value.problems
+
+
+def with_(path: str, value: object) -> dict:
+    """BASE with one dotted key replaced (or added)."""
+    data = yaml.safe_load(yaml.safe_dump(BASE))
+    *parents, last = path.split(".")
+    node = data
+    for key in parents:
+        node = node.setdefault(key, {})
+    node[last] = value
+    return data
+
+
+@pytest.mark.parametrize("path", MISSIONS, ids=lambda p: p.name)
+def test_shipped_missions_validate(path: Path) -> None:
+    mission = load_mission(path)
+    assert mission.vehicles.n == len(mission.start_positions())
+
+
+def test_angles_need_units() -> None:
+    assert parse_angle("60deg") == pytest.approx(math.pi / 3)
+    assert parse_angle("1.5rad") == 1.5
+    assert parse_angle("-45 deg") == pytest.approx(-math.pi / 4)
+    for bad in (90, "90", "90 degrees", True, None):
+        with pytest.raises(ValueError):
+            parse_angle(bad)
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "field", "words"),
+    [
+        ("formation.angle", 90, "formation.angle", "needs a unit"),
+        ("formation.spacing", -1, "formation.spacing", "greater than 0"),
+        ("formation.shape", "circle", "formation.shape", "row"),
+        ("gains.k_rep1", -3, "gains.k_rep1", "greater than 0"),
+        ("gains.k_target", "fast", "gains.k_target", "number"),
+        ("target.bogus", 1, "target.bogus", "unknown key"),
+        ("flight.end_action", "crash", "flight.end_action", "land"),
+        ("vehicles.list", [{"id": 1, "start": [0, 0]}], "vehicles", "either count"),
+    ],
+)
+def test_field_errors_name_the_field(
+    tmp_path: Path, path: str, value: object, field: str, words: str
+) -> None:
+    lines = problems(tmp_path, with_(path, value))
+    assert len(lines) == 1, lines
+    assert lines[0].startswith(f"{tmp_path / 'm.yaml'}: {field}")
+    assert words in lines[0]
+
+
+def test_every_problem_is_reported(tmp_path: Path) -> None:
+    data = with_("gains.k_rep1", -3)
+    data["formation"]["angle"] = 90
+    data["extra"] = 1
+    lines = problems(tmp_path, data)
+    assert len(lines) == 3
+    assert any("extra: unknown key" in line for line in lines)
+
+
+def test_repulsion_radius_must_exceed_lambda_and_safety(tmp_path: Path) -> None:
+    (line,) = problems(tmp_path, with_("formation.lambda", 12))
+    assert "r_r" in line and "formation.lambda" in line
+    (line,) = problems(tmp_path, with_("safety_radius", 9.8))
+    assert "safety_radius" in line and "r_r" in line
+
+
+def test_starts_closer_than_safety_radius(tmp_path: Path) -> None:
+    data = dict(BASE)
+    data["vehicles"] = {"list": [{"id": 1, "start": [0, 0]}, {"id": 2, "start": [0.5, 0]}]}
+    (line,) = problems(tmp_path, data)
+    assert "vehicles 1 and 2 start 0.50 m apart" in line
+
+
+def test_duplicate_ids_and_bad_links(tmp_path: Path) -> None:
+    data = dict(BASE)
+    data["vehicles"] = {
+        "list": [
+            {"id": 3, "start": [0, 0]},
+            {"id": 3, "start": [10, 0], "link": "udp://x:1"},
+        ]
+    }
+    lines = problems(tmp_path, data)
+    assert any("vehicles.list.1.link" in s and "unknown scheme" in s for s in lines)
+    data["vehicles"]["list"][1]["link"] = "udpin://0.0.0.0:14541"
+    (line,) = problems(tmp_path, data)
+    assert "duplicate vehicle id(s) [3]" in line
+
+
+def test_yaml_syntax_and_shape(tmp_path: Path) -> None:
+    (line,) = problems(tmp_path, "name: [unclosed\n")
+    assert "invalid YAML" in line
+    (line,) = problems(tmp_path, "- just a list\n")
+    assert "mapping" in line
+    with pytest.raises(MissionError, match="no such file"):
+        load_mission(tmp_path / "missing.yaml")
+
+
+def test_random_starts_are_seeded_and_spaced(tmp_path: Path) -> None:
+    a = load_mission(write(tmp_path, BASE)).start_positions()
+    b = load_mission(write(tmp_path, BASE)).start_positions()
+    assert np.array_equal(a, b)
+    d = np.hypot(*(a[:, None, :] - a[None, :, :]).transpose(2, 0, 1))
+    assert d[np.triu_indices(3, 1)].min() >= 2.0
+    # the documented rule, written out independently
+    rng = np.random.default_rng(1)
+    first = rng.uniform((0, 0), (20, 20))
+    assert np.array_equal(a[0], first)
+
+
+def test_validate_cli_exit_codes(tmp_path: Path) -> None:
+    good = subprocess.run(
+        [sys.executable, "-m", "swarm_ctl.cli", "validate", str(write(tmp_path, BASE))],
+        capture_output=True,
+        text=True,
+    )
+    assert good.returncode == 0, good.stderr
+    bad = subprocess.run(
+        [sys.executable, "-m", "swarm_ctl.cli", "validate", str(write(tmp_path, with_("x", 1)))],
+        capture_output=True,
+        text=True,
+    )
+    assert bad.returncode == 2
+    assert bad.stderr.strip() == f"{tmp_path / 'm.yaml'}: x: unknown key"
+    assert "Traceback" not in bad.stderr
