@@ -62,5 +62,68 @@ def simulate(mission: str, out: str | None, no_progress: bool) -> None:
             click.echo(f"  {key}: {metrics[key]}")
 
 
+@main.command()
+@click.argument("mission", type=click.Path(dir_okay=False))
+@click.option(
+    "--log",
+    "log_dir",
+    type=click.Path(file_okay=False),
+    default=None,
+    help="Flight log directory (default: runs/fly/<mission name>-<time>).",
+)
+@click.option(
+    "--sitl-speed",
+    type=click.FloatRange(min=0.1, max=100.0),
+    default=1.0,
+    show_default=True,
+    help="Run the bundled stub this many times faster than real time.",
+)
+@click.option("--base-port", type=click.IntRange(1024, 65000), default=14540, show_default=True)
+@click.option(
+    "--sitl-arg",
+    "stub_args",
+    multiple=True,
+    help="Extra argument for the bundled stub, e.g. --sitl-arg=--kill=3@40 (repeatable).",
+)
+@click.option("--no-live", is_flag=True, help="Plain progress lines instead of a live table.")
+def fly(
+    mission: str,
+    log_dir: str | None,
+    sitl_speed: float,
+    base_port: int,
+    stub_args: tuple[str, ...],
+    no_live: bool,
+) -> None:
+    """Fly MISSION over MAVLink: the bundled stub unless the mission names links."""
+    import asyncio
+    import time
+
+    from swarm_ctl.embedded import StubError
+    from swarm_ctl.fly import FlyOptions
+    from swarm_ctl.fly import fly as fly_mission
+
+    m = _load_or_exit(mission)
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    out = Path(log_dir) if log_dir else Path("runs") / "fly" / f"{m.name}-{stamp}"
+    opts = FlyOptions(
+        log_dir=out,
+        sitl_speed=sitl_speed,
+        base_port=base_port,
+        stub_args=list(stub_args),
+        live=not no_live,
+    )
+    try:
+        outcome = asyncio.run(fly_mission(m, Path(mission), opts))
+    except (StubError, OSError) as exc:
+        click.echo(f"{mission}: {exc}", err=True)
+        sys.exit(1)
+    r = outcome.result
+    if r.ok:
+        click.echo(f"mission {m.name}: done, log in {out}")
+        return
+    click.echo(f"mission {m.name}: aborted in phase {r.phase}: {r.reason} (log in {out})", err=True)
+    sys.exit(1)
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -129,6 +129,11 @@ class Vehicles(_Model):
             dup = sorted({i for i in ids if ids.count(i) > 1})
             if dup:
                 raise ValueError(f"duplicate vehicle id(s) {dup}")
+            with_link = sum(v.link is not None for v in self.list)
+            if 0 < with_link < len(self.list):
+                raise ValueError(
+                    "give a link for every vehicle (real aircraft) or for none (bundled stub)"
+                )
         return self
 
     @property
@@ -228,7 +233,12 @@ class Geofence(_Model):
 
 
 class Flight(_Model):
-    """How ``swarm-ctl fly`` flies the mission over MAVLink."""
+    """How ``swarm-ctl fly`` flies the mission over MAVLink.
+
+    ``altitude`` (+ ``layer_step`` per vehicle rank, for stacked layers) is height above
+    home; ``link_timeout`` is how long a silent vehicle stays in the formation;
+    ``timeout`` bounds the whole flight (vehicle seconds) before the abort action.
+    """
 
     altitude: Positive = 10.0
     layer_step: NonNegative = 0.0
@@ -240,6 +250,8 @@ class Flight(_Model):
     min_vehicles: Annotated[int, Field(ge=1)] = 2
     min_separation: Positive | None = None
     max_climb: Positive = 3.0
+    connect_timeout: Positive = 30.0
+    timeout: Positive = 600.0
     geofence: Geofence = Geofence()
 
 

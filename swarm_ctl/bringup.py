@@ -1,0 +1,124 @@
+"""Pre-flight for one vehicle: link and identity, health, offboard, arming.
+
+Each step has a deadline in vehicle time and says in one sentence why it failed, so
+``swarm-ctl fly`` can tell the operator "vehicle 3 refused arming: Arming denied:
+no offboard signal" rather than hang. The order is PX4's: stream setpoints first
+(offboard proof of life), then switch to OFFBOARD, then arm.
+"""
+
+from __future__ import annotations
+
+import contextlib
+
+import numpy as np
+
+from swarm_ctl import commands as cmd
+from swarm_ctl.swarm import Swarm
+
+POLL = 0.05  # vehicle seconds between looks at the telemetry
+HOME_POSITION_ID = 242
+
+
+class BringUpError(Exception):
+    """A vehicle that cannot join the flight; the message says why."""
+
+    def __init__(self, vehicle_id: int, reason: str) -> None:
+        super().__init__(f"vehicle {vehicle_id}: {reason}")
+        self.vehicle_id = vehicle_id
+        self.reason = reason
+
+
+async def _until(swarm: Swarm, condition: object, timeout: float) -> bool:
+    """Poll ``condition()`` on telemetry until true or ``timeout`` vehicle seconds pass."""
+    assert callable(condition)
+    deadline = swarm.clock.now() + timeout
+    while not condition():
+        if swarm.clock.now() > deadline:
+            return False
+        await swarm.clock.sleep(POLL)
+    return True
+
+
+async def connect(swarm: Swarm, i: int, timeout: float) -> None:
+    """Wait for the expected system id's HEARTBEAT on link ``i``."""
+    fleet, vid = swarm.fleet, swarm.ids[i]
+    link = swarm.conns[i].link
+    if await _until(swarm, lambda: fleet.sysid[i] == vid, timeout):
+        return
+    if fleet.foreign[i]:
+        seen = ", ".join(str(s) for s in sorted(fleet.foreign[i]))
+        raise BringUpError(vid, f"link {link} answers with system id {seen}, expected {vid}")
+    raise BringUpError(vid, f"no heartbeat on link {link} within {timeout:g} s")
+
+
+def check_identities(swarm: Swarm) -> list[str]:
+    """Problems with system ids across links: wrong ones and duplicates."""
+    fleet = swarm.fleet
+    problems = []
+    owner = {vid: i for i, vid in enumerate(swarm.ids) if fleet.sysid[i] == vid}
+    for i, seen in enumerate(fleet.foreign):
+        for sid in sorted(seen):
+            if sid in owner:
+                problems.append(
+                    f"system id {sid} is heard on link {swarm.conns[i].link} and on "
+                    f"link {swarm.conns[owner[sid]].link}: duplicate system id"
+                )
+    return problems
+
+
+async def healthy(swarm: Swarm, i: int, timeout: float) -> None:
+    """Wait until the vehicle is armable (sensors, pre-arm bit) and placed in the frame."""
+    fleet, vid = swarm.fleet, swarm.ids[i]
+    conn = swarm.conns[i]
+    # PX4 streams HOME_POSITION slowly (0.5 Hz); ask for it now, as MAVSDK does.
+    # (older firmware refuses: then the periodic HOME_POSITION will do)
+    with contextlib.suppress(cmd.CommandError):
+        await cmd.command_long(
+            conn, fleet, swarm.acks, swarm.clock, cmd.MAV_CMD_REQUEST_MESSAGE, (HOME_POSITION_ID,)
+        )
+
+    def ready() -> bool:
+        return bool(fleet.sensors_ok[i] and fleet.prearm_ok[i] and fleet.located[i])
+
+    if await _until(swarm, ready, timeout):
+        return
+    missing = [
+        name
+        for name, ok in (
+            ("sensors healthy", fleet.sensors_ok[i]),
+            ("pre-arm checks passed", fleet.prearm_ok[i]),
+            ("home position known", fleet.located[i]),
+        )
+        if not ok
+    ]
+    raise BringUpError(vid, f"not ready after {timeout:g} s: missing {', '.join(missing)}")
+
+
+async def offboard_and_arm(swarm: Swarm, i: int) -> None:
+    """Stream zero-velocity setpoints, switch to OFFBOARD, arm; raise on refusal."""
+    fleet, vid = swarm.fleet, swarm.ids[i]
+    row = np.zeros(swarm.fleet.n, bool)
+    row[i] = True
+    swarm.start_streaming(row)
+    sent = swarm.setpoints_sent
+    # two setpoint periods of proof of life before the switch (PX4 needs one)
+    await _until(swarm, lambda: swarm.setpoints_sent >= sent + 2, 2.0)
+    conn = swarm.conns[i]
+    try:
+        await cmd.command_long(
+            conn,
+            fleet,
+            swarm.acks,
+            swarm.clock,
+            cmd.MAV_CMD_DO_SET_MODE,
+            cmd.set_mode_params("OFFBOARD"),
+        )
+        await cmd.command_long(
+            conn, fleet, swarm.acks, swarm.clock, cmd.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,)
+        )
+    except cmd.CommandError as exc:
+        swarm.stop_streaming(row)
+        raise BringUpError(vid, str(exc).removeprefix(f"vehicle {vid} ")) from None
+    if not await _until(swarm, lambda: bool(fleet.armed[i]), 3.0):
+        swarm.stop_streaming(row)
+        raise BringUpError(vid, "arming was accepted but the vehicle does not report armed")

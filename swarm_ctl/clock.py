@@ -1,0 +1,63 @@
+"""The vehicles' time, as the controller keeps it.
+
+Against real aircraft the vehicles' clock runs at wall speed. Against the bundled stub
+run ``S`` times faster than real time, every timeout, control period and hold time
+must shrink by ``S`` too, or results would depend on ``S``. All flight code therefore
+reads and sleeps on a :class:`VehicleClock`, never on ``time`` or ``asyncio.sleep``
+directly.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+
+
+class VehicleClock:
+    """Monotonic vehicle time in seconds since the clock was made, ``speed`` × wall."""
+
+    def __init__(self, speed: float = 1.0) -> None:
+        if speed <= 0:
+            raise ValueError("clock speed must be positive")
+        self.speed = speed
+        self._t0 = time.monotonic()
+
+    def now(self) -> float:
+        """Vehicle seconds since start."""
+        return (time.monotonic() - self._t0) * self.speed
+
+    def wall(self, vehicle_seconds: float) -> float:
+        """Wall seconds that ``vehicle_seconds`` take."""
+        return vehicle_seconds / self.speed
+
+    async def sleep(self, vehicle_seconds: float) -> None:
+        """Sleep for a span of vehicle time."""
+        await asyncio.sleep(max(0.0, vehicle_seconds) / self.speed)
+
+    async def sleep_until(self, t: float) -> None:
+        """Sleep until vehicle time ``t`` (returns at once if it has passed)."""
+        await self.sleep(t - self.now())
+
+
+class Ticker:
+    """Fixed-rate ticks on an absolute schedule, so a slow tick never drifts the rate.
+
+    A tick that falls more than one period behind skips ahead instead of bursting:
+    a late setpoint is useless, a burst of stale ones is harmful.
+    """
+
+    def __init__(self, clock: VehicleClock, period: float) -> None:
+        self.clock = clock
+        self.period = period
+        self.next = clock.now()
+        self.late = 0
+
+    async def wait(self) -> float:
+        """Wait for the next tick; returns its scheduled vehicle time."""
+        self.next += self.period
+        now = self.clock.now()
+        if now > self.next + self.period:
+            self.late += 1
+            self.next = now
+        await self.clock.sleep_until(self.next)
+        return self.next

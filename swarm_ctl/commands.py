@@ -1,0 +1,121 @@
+"""COMMAND_LONG with PX4's acknowledgement rules: wait for the ACK, retry, explain refusals.
+
+PX4 answers every COMMAND_LONG addressed to it with a COMMAND_ACK naming the command;
+IN_PROGRESS means "wait longer", anything but ACCEPTED is a refusal, and the reason is
+usually in a STATUSTEXT sent just before the ACK. Retries resend with an incremented
+``confirmation`` as MAVLink specifies (MAVSDK: 0.5 s timeout, 3 retries).
+"""
+
+from __future__ import annotations
+
+import asyncio
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from swarm_ctl import px4
+from swarm_ctl.clock import VehicleClock
+from swarm_ctl.fleet import FleetState
+from swarm_ctl.mavconn import MavConnection
+
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_REQUEST_MESSAGE = 512
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_IN_PROGRESS = 5
+
+NAMES = {
+    MAV_CMD_COMPONENT_ARM_DISARM: "arm/disarm",
+    MAV_CMD_DO_SET_MODE: "set mode",
+    MAV_CMD_NAV_LAND: "land",
+    MAV_CMD_NAV_RETURN_TO_LAUNCH: "return to launch",
+    MAV_CMD_SET_MESSAGE_INTERVAL: "set message interval",
+    MAV_CMD_REQUEST_MESSAGE: "request message",
+}
+
+
+class CommandError(Exception):
+    """A command the vehicle refused or never acknowledged."""
+
+    def __init__(self, vehicle_id: int, command: int, result: str, text: str = "") -> None:
+        self.vehicle_id = vehicle_id
+        self.command = command
+        self.result = result
+        self.text = text
+        what = NAMES.get(command, f"command {command}")
+        why = f": {text}" if text else ""
+        super().__init__(f"vehicle {vehicle_id} refused {what} ({result}){why}")
+
+
+class AckRouter:
+    """Delivers COMMAND_ACKs to the coroutine waiting for them (one per vehicle+command)."""
+
+    def __init__(self) -> None:
+        self._waiting: dict[tuple[int, int], asyncio.Queue[Any]] = {}
+
+    def deliver(self, index: int, msg: Any) -> None:
+        """Called from the receive path for every COMMAND_ACK."""
+        q = self._waiting.get((index, msg.command))
+        if q is not None:
+            q.put_nowait(msg)
+
+    def expect(self, index: int, command: int) -> asyncio.Queue[Any]:
+        q: asyncio.Queue[Any] = asyncio.Queue()
+        self._waiting[(index, command)] = q
+        return q
+
+    def done(self, index: int, command: int) -> None:
+        self._waiting.pop((index, command), None)
+
+
+async def command_long(
+    conn: MavConnection,
+    fleet: FleetState,
+    acks: AckRouter,
+    clock: VehicleClock,
+    command: int,
+    params: tuple[float, ...],
+    timeout: float = 0.5,
+    retries: int = 3,
+    in_progress_timeout: float = 10.0,
+) -> None:
+    """Send a command to vehicle ``conn.index`` and wait for ACCEPTED.
+
+    ``timeout`` is wall seconds per try (a network property, not a vehicle one).
+    Raises :class:`CommandError` on a refusal or when no ACK comes after all retries.
+    """
+    i = conn.index
+    vid = int(fleet.expected_ids[i])
+    p = (tuple(params) + (0.0,) * 7)[:7]
+    queue = acks.expect(i, command)
+    since = clock.now()
+    try:
+        for confirmation in range(retries + 1):
+            conn.send(mavlink2.MAVLink_command_long_message(vid, 1, command, confirmation, *p))
+            wait = timeout
+            while True:
+                try:
+                    ack = await asyncio.wait_for(queue.get(), wait)
+                except TimeoutError:
+                    break
+                if ack.result == MAV_RESULT_IN_PROGRESS:
+                    wait = in_progress_timeout
+                    continue
+                if ack.result == MAV_RESULT_ACCEPTED:
+                    return
+                # let a STATUSTEXT sent together with the ACK arrive
+                await asyncio.sleep(0)
+                text = fleet.recent_text(i, since)
+                raise CommandError(vid, command, px4.RESULT.get(ack.result, "?"), text)
+        raise CommandError(vid, command, "no answer", f"no COMMAND_ACK after {retries + 1} tries")
+    finally:
+        acks.done(i, command)
+
+
+def set_mode_params(mode: str) -> tuple[float, ...]:
+    """DO_SET_MODE params for a PX4 mode name."""
+    main, sub = px4.SET_MODE[mode]
+    return (float(px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(main), float(sub))

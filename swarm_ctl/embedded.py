@@ -1,0 +1,143 @@
+"""The bundled SITL stub as a child process, for missions that name no links.
+
+``swarm-ctl fly`` writes the mission's resolved start positions to a small YAML file
+(the stub reads only ``home``, ``vehicles``, ``obstacles`` and ``safety_radius``),
+starts ``python -m sitl_stub`` with it, waits for the stub's "up" line on stdout and
+stops it with SIGTERM at the end, so the stub writes its ground-truth report.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import signal
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from swarm_ctl.mission import Mission
+
+READY_TIMEOUT = 30.0  # wall seconds for the stub to bind its sockets
+
+
+class StubError(Exception):
+    """The bundled stub did not start or died."""
+
+
+@dataclass
+class StubOptions:
+    """How to run the bundled stub."""
+
+    speed: float = 1.0
+    base_port: int = 14540
+    seed: int = 0
+    extra_args: list[str] = field(default_factory=list)  # fault injection, rates
+
+
+def resolved_mission(mission: Mission) -> dict[str, Any]:
+    """The keys the stub reads, with start positions made explicit."""
+    starts = mission.start_positions()
+    obstacles: list[dict[str, Any]] = []
+    for o in mission.obstacles:
+        if o.circle is not None:
+            obstacles.append(
+                {"circle": {"center": list(o.circle.center), "radius": o.circle.radius}}
+            )
+        elif o.polyline is not None:
+            obstacles.append({"polyline": {"points": [list(p) for p in o.polyline.points]}})
+    return {
+        "name": mission.name,
+        "home": mission.home.model_dump(),
+        "vehicles": {
+            "list": [
+                {"id": vid, "start": [float(x), float(y)]}
+                for vid, (x, y) in zip(mission.vehicle_ids(), starts, strict=True)
+            ]
+        },
+        "obstacles": obstacles,
+        "safety_radius": mission.safety_radius,
+    }
+
+
+class EmbeddedStub:
+    """Async context manager running ``sitl_stub`` for a mission."""
+
+    def __init__(self, mission: Mission, workdir: Path, options: StubOptions) -> None:
+        self.mission = mission
+        self.workdir = workdir
+        self.options = options
+        self.report_path = workdir / "stub_report.json"
+        self.proc: asyncio.subprocess.Process | None = None
+        self.ready_line = ""
+
+    def command(self) -> list[str]:
+        path = self.workdir / "stub_mission.yaml"
+        path.write_text(yaml.safe_dump(resolved_mission(self.mission), sort_keys=False))
+        o = self.options
+        return [
+            sys.executable,
+            "-m",
+            "sitl_stub",
+            "--mission",
+            str(path),
+            "--base-port",
+            str(o.base_port),
+            "--speed",
+            str(o.speed),
+            "--seed",
+            str(o.seed),
+            "--report",
+            str(self.report_path),
+            *o.extra_args,
+        ]
+
+    async def __aenter__(self) -> EmbeddedStub:
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        self.proc = await asyncio.create_subprocess_exec(
+            *self.command(),
+            stdout=asyncio.subprocess.PIPE,
+            stderr=open(self.workdir / "stub_stderr.log", "wb"),  # noqa: SIM115
+            start_new_session=True,  # our Ctrl-C is ours to handle; we stop it after landing
+        )
+        assert self.proc.stdout is not None
+        try:
+            line = await asyncio.wait_for(self.proc.stdout.readline(), READY_TIMEOUT)
+        except TimeoutError:
+            await self.stop()
+            raise StubError(f"sitl stub did not come up within {READY_TIMEOUT:g} s") from None
+        if not line:
+            await self.stop()
+            err = (self.workdir / "stub_stderr.log").read_text(errors="replace").strip()
+            last = err.splitlines()[-1] if err else "no output"
+            raise StubError(f"sitl stub exited at start: {last}")
+        self.ready_line = line.decode(errors="replace").strip()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.stop()
+
+    async def stop(self) -> None:
+        """SIGTERM, then wait (the stub writes its report); SIGKILL if it hangs."""
+        proc = self.proc
+        if proc is None or proc.returncode is not None:
+            return
+        with contextlib.suppress(ProcessLookupError):
+            proc.send_signal(signal.SIGTERM)
+        try:
+            await asyncio.wait_for(proc.wait(), 10.0)
+        except TimeoutError:
+            with contextlib.suppress(ProcessLookupError):
+                proc.kill()
+            await proc.wait()
+
+    def report(self) -> dict[str, Any] | None:
+        """The stub's ground-truth report, once it has stopped."""
+        try:
+            data: dict[str, Any] = json.loads(self.report_path.read_text())
+        except (OSError, ValueError):
+            return None
+        return data

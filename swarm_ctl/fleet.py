@@ -1,0 +1,222 @@
+"""What the ground station knows of every vehicle, kept as arrays (one row per vehicle).
+
+:class:`FleetState` is the telemetry reducer: :meth:`FleetState.apply` folds one
+received MAVLink message into row ``i``; it does no I/O and never blocks, so the
+receive path stays cheap. The control loop reads the arrays directly (positions and
+velocities for all vehicles at once, already in the mission's east/north frame), which
+keeps the control step vectorised even at a thousand vehicles.
+
+Frames. PX4 reports LOCAL_POSITION_NED relative to its own EKF origin, which for
+multi-vehicle SITL and for real aircraft is where each vehicle booted, not the mission
+home. HOME_POSITION carries both the home's geodetic position and its local x/y/z, so
+``origin = enu(home_geodetic) − local(home)`` places each vehicle's local frame in the
+mission frame. Velocity setpoints need no offset, only NED → ENU axis swaps.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pymap3d
+
+from swarm_ctl import px4
+
+FloatArray = np.ndarray[Any, np.dtype[np.float64]]
+IntArray = np.ndarray[Any, np.dtype[np.int64]]
+BoolArray = np.ndarray[Any, np.dtype[np.bool_]]
+
+MAV_STATE_CRITICAL = 5
+MAV_STATE_EMERGENCY = 6
+MAV_LANDED_STATE_ON_GROUND = 1
+MAV_LANDED_STATE_IN_AIR = 2
+
+
+def _nan(n: int, *shape: int) -> FloatArray:
+    return np.full((n, *shape), np.nan)
+
+
+@dataclass
+class FleetState:
+    """Struct-of-arrays telemetry for ``n`` vehicles, mission frame (x east, y north)."""
+
+    expected_ids: IntArray
+    home: tuple[float, float, float]  # mission home lat, lon, alt (AMSL)
+    n: int = 0
+    sysid: IntArray = field(init=False)
+    heard: FloatArray = field(init=False)  # local monotonic time of the last message
+    boot_s: FloatArray = field(init=False)  # vehicle time (time_boot_ms) of the last stamp
+    custom_mode: IntArray = field(init=False)
+    armed: BoolArray = field(init=False)
+    system_status: IntArray = field(init=False)
+    landed: IntArray = field(init=False)
+    local: FloatArray = field(init=False)  # NED position in the vehicle's own frame
+    local_vel: FloatArray = field(init=False)  # NED velocity
+    local_heard: FloatArray = field(init=False)
+    origin_en: FloatArray = field(init=False)  # vehicle frame origin in the mission frame
+    origin_up: FloatArray = field(init=False)
+    battery: FloatArray = field(init=False)  # remaining fraction
+    sensors_ok: BoolArray = field(init=False)
+    prearm_ok: BoolArray = field(init=False)
+    received: IntArray = field(init=False)
+    lost: IntArray = field(init=False)
+    last_seq: IntArray = field(init=False)
+    rtt: FloatArray = field(init=False)  # TIMESYNC round trip, seconds
+    texts: list[deque[tuple[float, int, str]]] = field(init=False)
+    foreign: list[set[int]] = field(init=False)  # other system ids heard on each link
+
+    def __post_init__(self) -> None:
+        n = self.n = len(self.expected_ids)
+        self.sysid = np.zeros(n, np.int64)
+        self.heard = np.full(n, -math.inf)
+        self.boot_s = _nan(n)
+        self.custom_mode = np.zeros(n, np.int64)
+        self.armed = np.zeros(n, bool)
+        self.system_status = np.zeros(n, np.int64)
+        self.landed = np.zeros(n, np.int64)
+        self.local = _nan(n, 3)
+        self.local_vel = np.zeros((n, 3))
+        self.local_heard = np.full(n, -math.inf)
+        self.origin_en = _nan(n, 2)
+        self.origin_up = _nan(n)
+        self.battery = _nan(n)
+        self.sensors_ok = np.zeros(n, bool)
+        self.prearm_ok = np.zeros(n, bool)
+        self.received = np.zeros(n, np.int64)
+        self.lost = np.zeros(n, np.int64)
+        self.last_seq = np.full(n, -1, np.int64)
+        self.rtt = _nan(n)
+        self.texts = [deque(maxlen=20) for _ in range(n)]
+        self.foreign = [set() for _ in range(n)]
+
+    # -- the reducer -------------------------------------------------------------------
+
+    def apply(self, i: int, msg: Any, now: float) -> None:
+        """Fold one message from vehicle row ``i`` into the state (``now``: monotonic s)."""
+        if msg.get_srcComponent() != 1:
+            return  # cameras, gimbals, companions: not the autopilot
+        if msg.get_srcSystem() != self.expected_ids[i]:
+            if msg.get_type() == "HEARTBEAT" and msg.type != 6:
+                self.foreign[i].add(msg.get_srcSystem())
+            return
+        self._count(i, msg.get_seq())
+        self.heard[i] = now
+        handler = _HANDLERS.get(msg.get_type())
+        if handler is not None:
+            handler(self, i, msg, now)
+
+    def _count(self, i: int, seq: int) -> None:
+        """Packet loss from MAVLink sequence gaps (the sequence wraps at 256)."""
+        last = self.last_seq[i]
+        if last >= 0:
+            gap = (seq - last - 1) % 256
+            if gap < 128:  # a large "gap" is a reordered or duplicated packet
+                self.lost[i] += gap
+        self.received[i] += 1
+        self.last_seq[i] = seq
+
+    def _heartbeat(self, i: int, msg: Any, now: float) -> None:
+        if msg.type == 6:  # MAV_TYPE_GCS: another ground station on the link
+            return
+        self.sysid[i] = msg.get_srcSystem()
+        self.custom_mode[i] = msg.custom_mode
+        self.armed[i] = bool(msg.base_mode & px4.MAV_MODE_FLAG_SAFETY_ARMED)
+        self.system_status[i] = msg.system_status
+
+    def _local_position(self, i: int, msg: Any, now: float) -> None:
+        self.local[i] = (msg.x, msg.y, msg.z)
+        self.local_vel[i] = (msg.vx, msg.vy, msg.vz)
+        self.local_heard[i] = now
+        self.boot_s[i] = msg.time_boot_ms / 1000.0
+
+    def _home(self, i: int, msg: Any, now: float) -> None:
+        lat, lon, alt = msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0
+        e, n, u = pymap3d.geodetic2enu(lat, lon, alt, *self.home)
+        # local NED of home → its east/north/up in the vehicle's own frame
+        self.origin_en[i] = (e - msg.y, n - msg.x)
+        self.origin_up[i] = u + msg.z
+
+    def _sys_status(self, i: int, msg: Any, now: float) -> None:
+        need = px4.HEALTH_REQUIRED
+        present = msg.onboard_control_sensors_present
+        enabled = msg.onboard_control_sensors_enabled
+        health = msg.onboard_control_sensors_health
+        self.sensors_ok[i] = (present & enabled & health & need) == need
+        self.prearm_ok[i] = bool(health & px4.SENSOR_PREARM)
+        if msg.battery_remaining >= 0:
+            self.battery[i] = msg.battery_remaining / 100.0
+
+    def _extended(self, i: int, msg: Any, now: float) -> None:
+        self.landed[i] = msg.landed_state
+
+    def _battery(self, i: int, msg: Any, now: float) -> None:
+        if msg.battery_remaining >= 0:
+            self.battery[i] = msg.battery_remaining / 100.0
+
+    def _statustext(self, i: int, msg: Any, now: float) -> None:
+        self.texts[i].append((now, msg.severity, msg.text))
+
+    def _timesync(self, i: int, msg: Any, now: float) -> None:
+        # Our request carried ts1 = our monotonic ns; the answer echoes it with tc1 ≠ 0.
+        if msg.tc1 != 0 and msg.ts1 > 0:
+            self.rtt[i] = max(0.0, now - msg.ts1 / 1e9)
+
+    # -- derived views -----------------------------------------------------------------
+
+    @property
+    def pos(self) -> FloatArray:
+        """(N, 2) east/north in the mission frame (NaN until home and position are known)."""
+        return self.origin_en + self.local[:, [1, 0]]
+
+    @property
+    def vel(self) -> FloatArray:
+        """(N, 2) east/north velocity."""
+        return self.local_vel[:, [1, 0]]
+
+    @property
+    def alt(self) -> FloatArray:
+        """(N,) height above the mission home."""
+        return self.origin_up - self.local[:, 2]
+
+    @property
+    def located(self) -> BoolArray:
+        """Vehicles whose position in the mission frame is known."""
+        return np.isfinite(self.origin_en[:, 0]) & np.isfinite(self.local[:, 0])
+
+    def mode(self, i: int) -> str:
+        """PX4 mode name of vehicle ``i``."""
+        return px4.mode_name(int(self.custom_mode[i]))
+
+    def link_ok(self, now: float, timeout: float) -> BoolArray:
+        """Vehicles heard within ``timeout`` seconds."""
+        return (now - self.heard) <= timeout
+
+    def loss(self) -> FloatArray:
+        """Fraction of packets lost per vehicle, from sequence gaps."""
+        total = self.received + self.lost
+        return np.where(total > 0, self.lost / np.maximum(total, 1), 0.0)
+
+    def failsafe(self) -> BoolArray:
+        """Vehicles reporting CRITICAL or EMERGENCY (PX4's failsafe states)."""
+        return (self.system_status == MAV_STATE_CRITICAL) | (
+            self.system_status == MAV_STATE_EMERGENCY
+        )
+
+    def recent_text(self, i: int, since: float) -> str:
+        """STATUSTEXT lines from vehicle ``i`` since ``since``, joined (for refusals)."""
+        return "; ".join(text for t, _, text in self.texts[i] if t >= since)
+
+
+_HANDLERS = {
+    "HEARTBEAT": FleetState._heartbeat,
+    "LOCAL_POSITION_NED": FleetState._local_position,
+    "HOME_POSITION": FleetState._home,
+    "SYS_STATUS": FleetState._sys_status,
+    "EXTENDED_SYS_STATE": FleetState._extended,
+    "BATTERY_STATUS": FleetState._battery,
+    "STATUSTEXT": FleetState._statustext,
+    "TIMESYNC": FleetState._timesync,
+}

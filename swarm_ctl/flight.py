@@ -1,0 +1,465 @@
+"""The flight sequence of ``swarm-ctl fly``: pre-flight → climb → formation → hold → land.
+
+One control task drives every airborne phase at the mission's control rate; each tick
+reads the fleet's telemetry arrays, runs the supervisor (drops), the pure control core
+(formation phase) or a position hold (climb), the safety envelope, and publishes the
+setpoints, which :class:`~swarm_ctl.swarm.Swarm` sends at once. Logging and the live
+view run in their own task from snapshots, after the setpoints have gone out.
+
+Any abort (too few vehicles, timeout, Ctrl-C/SIGTERM via ``stop``, an unexpected error)
+ends the same way: every vehicle still flying is commanded to the mission's abort
+action (hold = AUTO.LOITER, land = AUTO.LAND) and we wait for it to take effect.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Any
+
+import numpy as np
+
+from swarm_ctl import bringup, envelope, supervisor
+from swarm_ctl import commands as cmd
+from swarm_ctl.clock import Ticker
+from swarm_ctl.control import Controller, ControllerMemory, LeaderChanged, velocity_setpoint
+from swarm_ctl.control.law import FORMATION_TOLERANCE, FormationLost, FormationReached
+from swarm_ctl.fleet import BoolArray, FloatArray
+from swarm_ctl.mission import Mission
+from swarm_ctl.snapshot import SwarmSnapshot, VehicleView
+from swarm_ctl.swarm import Swarm
+
+ALT_GAIN = 1.0  # 1/s, altitude hold: vz = k·(alt* − alt), clipped to max_climb
+HOLD_GAIN = 0.5  # 1/s, horizontal hold during climb
+CLIMB_DONE = 0.5  # m from the mission altitude
+ARRIVE_GRACE = 30.0  # s after the leader arrives before holding without full formation
+
+
+class Phase(StrEnum):
+    CONNECT = "connect"
+    ARM = "arm"
+    CLIMB = "climb"
+    FORMATION = "formation"
+    HOLD = "hold"
+    LAND = "land"
+    DONE = "done"
+    ABORT = "abort"
+
+
+class Abort(Exception):
+    """Stop the mission and send every flying vehicle to the abort action."""
+
+
+class PreflightError(Exception):
+    """The mission cannot start; nothing has taken off."""
+
+
+@dataclass
+class FlightResult:
+    """How the flight ended."""
+
+    ok: bool
+    phase: Phase
+    reason: str = ""
+    arrived: bool = False
+    formation_reached_at: float | None = None
+    drops: list[supervisor.Drop] = field(default_factory=list)
+    leader_changes: list[dict[str, Any]] = field(default_factory=list)
+    t_end: float = 0.0
+
+
+class FlightLogLike:
+    """What the flight needs of a log (see :mod:`swarm_ctl.flightlog`)."""
+
+    def event(self, kind: str, t: float, **fields: Any) -> None: ...
+    def states(
+        self, t: float, ids: list[int], pos: FloatArray, vel: FloatArray, leader: int | None
+    ) -> None: ...
+    def flush(self) -> None: ...
+
+
+class Flight:
+    """One mission flown over ``swarm``; :meth:`run` returns a :class:`FlightResult`."""
+
+    def __init__(
+        self,
+        mission: Mission,
+        swarm: Swarm,
+        log: FlightLogLike,
+        view: Callable[[SwarmSnapshot], None] | None = None,
+        stop: asyncio.Event | None = None,
+    ) -> None:
+        self.m = mission
+        self.swarm = swarm
+        self.fleet = swarm.fleet
+        self.clock = swarm.clock
+        self.log = log
+        self.view = view
+        self.stop = stop or asyncio.Event()
+        self.params = mission.control_params()
+        self.ctrl = Controller(self.params)
+        self.memory: ControllerMemory = self.ctrl.initial_memory()
+        self.env = envelope.Envelope.from_mission(mission)
+        n = self.fleet.n
+        self.active = np.zeros(n, bool)  # in the formation
+        self.flying = np.zeros(n, bool)  # armed by us and not yet handed off
+        self.v_cmd = np.zeros((n, 2))
+        self.vz_cmd = np.zeros(n)
+        self.hold_xy = np.zeros((n, 2))
+        self.alt_sp = mission.flight.altitude + mission.flight.layer_step * np.arange(n)
+        self.phase = Phase.CONNECT
+        self.result = FlightResult(ok=False, phase=Phase.CONNECT)
+        self.leader = -1
+        self.formation_error = math.inf
+        self.alpha = 0.0
+        self.message = ""
+        self.t_start = 0.0
+        self._last_states = -math.inf
+        self.late_ticks = 0
+
+    # -- the sequence ---------------------------------------------------------------------
+
+    async def run(self) -> FlightResult:
+        monitor = asyncio.create_task(self._monitor(), name="monitor")
+        try:
+            await self._preflight()
+            await self._arm()
+            await self._airborne()
+            await self._finish(self.m.flight.end_action)
+            self.result.ok = True
+            self._set_phase(Phase.DONE)
+        except PreflightError as exc:
+            self.result.reason = str(exc)
+            self.log.event("error", self.clock.now(), message=str(exc))
+            await self._abort_flying(str(exc))
+        except Abort as exc:
+            await self._abort_flying(str(exc))
+        except asyncio.CancelledError:
+            await self._abort_flying("cancelled")
+            raise
+        except Exception as exc:  # a bug must still leave the vehicles safe
+            await self._abort_flying(f"internal error: {exc!r}")
+            raise
+        finally:
+            monitor.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await monitor
+            self.result.phase = self.phase
+            self.result.t_end = self.clock.now()
+            self._publish_snapshot()
+            self.log.flush()
+        return self.result
+
+    def _set_phase(self, phase: Phase, **fields: Any) -> None:
+        self.phase = phase
+        self.message = f"phase {phase}"
+        self.log.event("phase", self.clock.now(), phase=str(phase), **fields)
+
+    def _check_stop(self) -> None:
+        if self.stop.is_set():
+            raise Abort("stopped by operator (signal)")
+
+    async def _gather_rows(
+        self, rows: list[int], step: Callable[[int], Any]
+    ) -> dict[int, BaseException]:
+        """Run ``step(i)`` for every row concurrently; return the failures by row."""
+        sem = asyncio.Semaphore(64)  # a thousand vehicles must not flood one link
+
+        async def one(i: int) -> None:
+            async with sem:
+                await step(i)
+
+        results = await asyncio.gather(*(one(i) for i in rows), return_exceptions=True)
+        failures = {}
+        for i, res in zip(rows, results, strict=True):
+            if isinstance(res, asyncio.CancelledError):
+                raise res
+            if isinstance(res, BaseException):
+                failures[i] = res
+        return failures
+
+    async def _preflight(self) -> None:
+        self._set_phase(Phase.CONNECT)
+        rows = list(range(self.fleet.n))
+        timeout = self.m.flight.connect_timeout
+
+        async def ready(i: int) -> None:
+            await bringup.connect(self.swarm, i, timeout)
+            await bringup.healthy(self.swarm, i, timeout)
+
+        failures = await self._gather_rows(rows, ready)
+        self._check_stop()
+        problems = bringup.check_identities(self.swarm)
+        problems += [str(exc) for exc in failures.values()]
+        if problems:
+            for p in problems:
+                self.log.event("refusal", self.clock.now(), message=p)
+            raise PreflightError("; ".join(problems))
+
+    async def _arm(self) -> None:
+        self._set_phase(Phase.ARM)
+        rows = list(range(self.fleet.n))
+
+        async def arm(i: int) -> None:
+            await bringup.offboard_and_arm(self.swarm, i)
+            self.flying[i] = True
+
+        failures = await self._gather_rows(rows, arm)
+        for i, exc in failures.items():
+            self.log.event("refusal", self.clock.now(), vehicle=self.swarm.ids[i], message=str(exc))
+            self.message = str(exc)
+        self._check_stop()
+        n_ok = int(self.flying.sum())
+        if n_ok < self.m.flight.min_vehicles:
+            why = "; ".join(str(e) for e in failures.values())
+            raise PreflightError(
+                f"only {n_ok} of {self.fleet.n} vehicles armed, mission needs "
+                f"{self.m.flight.min_vehicles}: {why}"
+            )
+        self.active = self.flying.copy()
+        self.hold_xy = self.fleet.pos.copy()
+        self.v_cmd[:] = 0.0
+
+    # -- airborne phases ------------------------------------------------------------------
+
+    async def _airborne(self) -> None:
+        """Climb, then fly the formation to the target, then hold there."""
+        self._set_phase(Phase.CLIMB)
+        self.t_start = self.clock.now()
+        dt = 1.0 / self.m.flight.control_rate
+        ticker = Ticker(self.clock, dt)
+        arrived_at: float | None = None
+        hold_until = math.inf
+        while True:
+            t = await ticker.wait()
+            self._check_stop()
+            self._supervise(t)
+            if self.phase is Phase.CLIMB:
+                self._climb_tick(dt)
+                if self._climbed():
+                    self._set_phase(Phase.FORMATION)
+                    self.v_cmd = np.where(self.active[:, None], self.fleet.vel, 0.0)
+            else:
+                self._formation_tick(t, dt)
+                if self.phase is Phase.FORMATION:
+                    arrived_at = self._check_arrival(t, arrived_at)
+                    if self.phase is Phase.HOLD:
+                        hold_until = t + self.m.flight.hold_time
+                elif t >= hold_until:
+                    return
+            if t - self.t_start > self.m.flight.timeout:
+                raise Abort(f"flight timeout after {self.m.flight.timeout:g} s")
+            self.late_ticks = ticker.late
+
+    def _supervise(self, t: float) -> None:
+        drops = supervisor.check(self.fleet, self.active, t, self.m.flight.link_timeout)
+        for drop in drops:
+            self.active[drop.index] = False
+            self.flying[drop.index] = False  # PX4 or a pilot has it now; never fight them
+            row = np.zeros(self.fleet.n, bool)
+            row[drop.index] = True
+            self.swarm.stop_streaming(row)
+            self.result.drops.append(drop)
+            self.message = f"vehicle {drop.vehicle_id} dropped: {drop.reason}"
+            self.log.event("drop", t, vehicle=drop.vehicle_id, reason=drop.reason)
+        n = int(self.active.sum())
+        if n < self.m.flight.min_vehicles:
+            raise Abort(
+                f"{n} vehicles left in the formation, mission needs {self.m.flight.min_vehicles}"
+            )
+
+    def _altitude_rate(self) -> FloatArray:
+        climb = self.m.flight.max_climb
+        err = np.nan_to_num(self.alt_sp - self.fleet.alt)
+        return np.clip(ALT_GAIN * err, -climb, climb)
+
+    def _climb_tick(self, dt: float) -> None:
+        v = HOLD_GAIN * np.nan_to_num(self.hold_xy - self.fleet.pos)
+        self._send(v, self._altitude_rate(), dt)
+
+    def _climbed(self) -> bool:
+        err = np.abs(self.fleet.alt - self.alt_sp)
+        return bool(np.all(err[self.active] < CLIMB_DONE))
+
+    def _formation_tick(self, t: float, dt: float) -> None:
+        res, self.memory = self.ctrl.step(self.memory, self.fleet.pos, self.v_cmd, self.active, t)
+        v = velocity_setpoint(self.v_cmd, res.u, dt, self.params)
+        self._send(v, self._altitude_rate(), dt)
+        self.leader, self.alpha = res.leader, res.alpha
+        self.formation_error = res.formation_error
+        for ev in res.events:
+            self._core_event(ev)
+        if t - self._last_states >= self.m.simulation.output_interval:
+            self._last_states = t
+            leader_id = self.swarm.ids[res.leader] if res.leader >= 0 else None
+            self.log.states(
+                t - self.t_start, self.swarm.ids, self.fleet.pos, self.fleet.vel, leader_id
+            )
+
+    def _send(self, v: FloatArray, vz: FloatArray, dt: float) -> None:
+        out = envelope.apply(
+            self.env, self.fleet.pos, self.fleet.alt, v, vz, self.v_cmd, self.vz_cmd, dt
+        )
+        self.v_cmd = np.where(self.active[:, None], out.v, 0.0)
+        self.vz_cmd = np.where(self.active, out.vz, 0.0)
+        self.swarm.publish(self.v_cmd, self.vz_cmd, self.active)
+        for iv in out.interventions:
+            self.log.event("envelope", self.clock.now(), **_fields(iv, self.swarm.ids))
+
+    def _core_event(self, ev: object) -> None:
+        t = self.clock.now()
+        if isinstance(ev, LeaderChanged):
+            old = self.swarm.ids[ev.old] if ev.old >= 0 else None
+            new = self.swarm.ids[ev.new] if ev.new >= 0 else None
+            change = {"t": t - self.t_start, "old": old, "new": new, "reason": ev.reason}
+            self.result.leader_changes.append(change)
+            self.message = f"leader {old} → {new} ({ev.reason})"
+            self.log.event("leader_change", t, old=old, new=new, reason=ev.reason)
+        elif isinstance(ev, FormationReached):
+            if self.result.formation_reached_at is None:
+                self.result.formation_reached_at = t - self.t_start
+            self.log.event("formation", t, state="reached")
+        elif isinstance(ev, FormationLost):
+            self.log.event("formation", t, state="lost")
+
+    def _check_arrival(self, t: float, arrived_at: float | None) -> float | None:
+        if self.leader < 0:
+            return arrived_at
+        d = float(np.hypot(*(self.fleet.pos[self.leader] - self.params.target)))
+        if d > self.params.reach_radius:
+            return arrived_at
+        if arrived_at is None:
+            arrived_at = t
+            self.result.arrived = True
+            self.log.event("info", t, message="leader reached the target")
+        formed = self.formation_error <= 2 * FORMATION_TOLERANCE * self.params.spacing
+        if formed or t - arrived_at > ARRIVE_GRACE:
+            self._set_phase(Phase.HOLD, formed=formed)
+        return arrived_at
+
+    # -- the end ------------------------------------------------------------------------
+
+    async def _finish(self, action: str) -> None:
+        self._set_phase(Phase.LAND, action=action)
+        await self._command_all(self.flying, action)
+        await self._wait_landed(self.flying, 180.0)
+
+    async def _command_all(self, rows: BoolArray, action: str) -> None:
+        """Send ``action`` (land, rtl, hold) to ``rows`` with ACKs; log refusals."""
+        command, params = {
+            "land": (cmd.MAV_CMD_NAV_LAND, ()),
+            "rtl": (cmd.MAV_CMD_NAV_RETURN_TO_LAUNCH, ()),
+            "hold": (cmd.MAV_CMD_DO_SET_MODE, cmd.set_mode_params("AUTO.LOITER")),
+        }[action]
+
+        async def one(i: int) -> None:
+            await cmd.command_long(
+                self.swarm.conns[i], self.fleet, self.swarm.acks, self.clock, command, params
+            )
+
+        failures = await self._gather_rows(list(np.flatnonzero(rows)), one)
+        self.swarm.stop_streaming(rows)
+        for i, exc in failures.items():
+            self.log.event("refusal", self.clock.now(), vehicle=self.swarm.ids[i], message=str(exc))
+
+    async def _wait_landed(self, rows: BoolArray, timeout: float) -> None:
+        deadline = self.clock.now() + timeout
+        while np.any(self.fleet.armed[rows] & self.fleet.link_ok(self.clock.now(), 5.0)[rows]):
+            if self.clock.now() > deadline:
+                self.log.event("error", self.clock.now(), message="vehicles still armed")
+                return
+            await self.clock.sleep(0.1)
+
+    async def _abort_flying(self, reason: str) -> None:
+        self._set_phase(Phase.ABORT, reason=reason)
+        self.result.reason = reason
+        self.log.event("abort", self.clock.now(), reason=reason, action=self.m.flight.abort_action)
+        self.log.flush()
+        rows = self.flying.copy()
+        if not rows.any():
+            return
+        action = self.m.flight.abort_action
+        with contextlib.suppress(Exception):
+            await self._command_all(rows, action)
+            if action == "land":
+                await self._wait_landed(rows, 180.0)
+            else:
+                await self._wait_mode(rows, "AUTO.LOITER", 10.0)
+
+    async def _wait_mode(self, rows: BoolArray, mode: str, timeout: float) -> None:
+        from swarm_ctl.px4 import custom_mode
+
+        want = custom_mode(mode)
+        deadline = self.clock.now() + timeout
+        while np.any(self.fleet.custom_mode[rows] != want):
+            if self.clock.now() > deadline:
+                return
+            await self.clock.sleep(0.1)
+
+    # -- what people see ----------------------------------------------------------------
+
+    async def _monitor(self) -> None:
+        """Live view and log flushing, 4 Hz wall, off the setpoint path."""
+        while True:
+            self._publish_snapshot()
+            self.log.flush()
+            await asyncio.sleep(0.25)
+
+    def _publish_snapshot(self) -> None:
+        if self.view is not None:
+            self.view(self.snapshot())
+
+    def snapshot(self) -> SwarmSnapshot:
+        """The swarm now, for the terminal, MQTT and the dashboard."""
+        f, now = self.fleet, self.clock.now()
+        pos, vel, alt, link = f.pos, f.vel, f.alt, f.link_ok(now, self.m.flight.link_timeout)
+        drops = {d.index: d.reason for d in self.result.drops}
+        loss = f.loss()
+        views = tuple(
+            VehicleView(
+                id=self.swarm.ids[i],
+                mode=f.mode(i),
+                armed=bool(f.armed[i]),
+                link_ok=bool(link[i]),
+                x=float(pos[i, 0]),
+                y=float(pos[i, 1]),
+                alt=float(alt[i]),
+                vx=float(vel[i, 0]),
+                vy=float(vel[i, 1]),
+                battery=None if math.isnan(f.battery[i]) else float(f.battery[i]),
+                role="leader" if i == self.leader else ("dropped" if i in drops else "follower"),
+                loss=float(loss[i]),
+                drop_reason=drops.get(i, ""),
+            )
+            for i in range(f.n)
+        )
+        dist = math.nan
+        if self.leader >= 0:
+            dist = float(np.hypot(*(pos[self.leader] - self.params.target)))
+        return SwarmSnapshot(
+            t=now - self.t_start if self.t_start else now,
+            phase=str(self.phase),
+            leader_id=self.swarm.ids[self.leader] if self.leader >= 0 else None,
+            formation_error=self.formation_error,
+            distance_to_target=dist,
+            alpha=self.alpha,
+            vehicles=views,
+            message=self.message,
+        )
+
+
+def _fields(iv: object, ids: list[int]) -> dict[str, Any]:
+    """An envelope intervention as JSON-able fields (vehicle rows → system ids)."""
+    out: dict[str, Any] = {}
+    for key, value in vars(iv).items():
+        if key in ("index", "other") and isinstance(value, int | np.integer):
+            out["vehicle" if key == "index" else "other_vehicle"] = ids[int(value)]
+        elif isinstance(value, np.generic):
+            out[key] = value.item()
+        else:
+            out[key] = value
+    return out

@@ -1,0 +1,139 @@
+"""``swarm-ctl fly``: wire a mission to its vehicles, fly it, and write the flight log.
+
+This is the composition root: it picks the links (the mission's, or the bundled stub's
+on loopback), builds the clock, the :class:`~swarm_ctl.swarm.Swarm`, the flight log and
+the live view, installs the Ctrl-C/SIGTERM handlers that turn a signal into an orderly
+abort, runs :class:`~swarm_ctl.flight.Flight`, and finally writes metrics and plots.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import signal
+from collections.abc import AsyncIterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from swarm_ctl.clock import VehicleClock
+from swarm_ctl.embedded import EmbeddedStub, StubOptions
+from swarm_ctl.flight import Flight, FlightResult
+from swarm_ctl.flightlog import FlightLog
+from swarm_ctl.links import Link, default_link, parse_link
+from swarm_ctl.mission import Mission
+from swarm_ctl.swarm import Swarm
+
+
+@dataclass
+class FlyOptions:
+    """Command-line choices for one flight."""
+
+    log_dir: Path
+    sitl_speed: float = 1.0
+    base_port: int = 14540
+    stub_args: list[str] = field(default_factory=list)
+    live: bool = True
+
+
+@dataclass
+class FlyOutcome:
+    """What ``fly`` reports back: the flight result, metrics and stub ground truth."""
+
+    result: FlightResult
+    metrics: dict[str, Any]
+    stub_report: dict[str, Any] | None
+    log_dir: Path
+
+
+def _links(mission: Mission, base_port: int) -> list[Link]:
+    given = mission.links()
+    if all(url is not None for url in given):
+        return [parse_link(url) for url in given if url is not None]
+    return [default_link(i, base_port) for i in range(mission.vehicles.n)]
+
+
+@contextlib.asynccontextmanager
+async def _vehicles(
+    mission: Mission, opts: FlyOptions
+) -> AsyncIterator[tuple[list[Link], VehicleClock, EmbeddedStub | None]]:
+    """Real links at wall speed, or the bundled stub at ``sitl_speed``."""
+    if mission.links()[0] is not None:
+        yield _links(mission, opts.base_port), VehicleClock(1.0), None
+        return
+    stub = EmbeddedStub(
+        mission,
+        opts.log_dir,
+        StubOptions(speed=opts.sitl_speed, base_port=opts.base_port, extra_args=opts.stub_args),
+    )
+    links = _links(mission, opts.base_port)
+    async with stub:
+        yield links, VehicleClock(opts.sitl_speed), stub
+
+
+def _install_signals(stop: asyncio.Event) -> list[signal.Signals]:
+    loop = asyncio.get_running_loop()
+    installed = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(NotImplementedError, RuntimeError):
+            loop.add_signal_handler(sig, stop.set)
+            installed.append(sig)
+    return installed
+
+
+async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutcome:
+    """Fly ``mission``; never raises for vehicle trouble (that is in the result)."""
+    from swarm_ctl.terminal import TerminalView
+
+    stop = asyncio.Event()
+    sigs = _install_signals(stop)
+    ids = mission.vehicle_ids()
+    view = TerminalView() if opts.live else None
+    stub: EmbeddedStub | None = None
+    try:
+        with FlightLog(opts.log_dir, mission_path) as log:
+            async with _vehicles(mission, opts) as (links, clock, stub):
+                home = (mission.home.lat, mission.home.lon, mission.home.alt)
+                swarm = Swarm(ids, links, home, clock, mission.flight.control_rate, tap=log.mavlink)
+                await swarm.open()
+                try:
+                    flight = Flight(mission, swarm, log, view.update if view else None, stop)
+                    result = await flight.run()
+                finally:
+                    await swarm.close()
+            metrics = _finish_log(log, mission, result, stub)
+    finally:
+        if view is not None:
+            view.close()
+        loop = asyncio.get_running_loop()
+        for sig in sigs:
+            loop.remove_signal_handler(sig)
+    return FlyOutcome(result, metrics, stub.report() if stub else None, opts.log_dir)
+
+
+def _finish_log(
+    log: FlightLog, mission: Mission, result: FlightResult, stub: EmbeddedStub | None
+) -> dict[str, Any]:
+    """metrics.json and plots from the recorded trajectory, as ``simulate`` writes them."""
+    log.flush()
+    metrics: dict[str, Any] = {
+        "ok": result.ok,
+        "phase": str(result.phase),
+        "reason": result.reason,
+        "arrived": result.arrived,
+        "formation_reached_at": result.formation_reached_at,
+        "leader_changes": result.leader_changes,
+        "drops": [{"vehicle": d.vehicle_id, "t": d.t, "reason": d.reason} for d in result.drops],
+    }
+    report = stub.report() if stub else None
+    if report is not None:
+        metrics["stub_collisions"] = report.get("collisions", [])
+    try:
+        from swarm_ctl.flight_metrics import trajectory_metrics
+
+        metrics.update(trajectory_metrics(log.directory, mission))
+    except Exception as exc:  # a short log (abort before take-off) has nothing to plot
+        metrics["metrics_error"] = str(exc)
+    (log.directory / "metrics.json").write_text(json.dumps(metrics, indent=2, default=str))
+    return metrics

@@ -1,0 +1,57 @@
+"""Which vehicles stay in the formation: pure rules over the fleet's telemetry.
+
+A vehicle leaves the formation for good when it is
+
+- ``silent``: nothing heard for the mission's link timeout (vehicle time);
+- ``not offboard``: its mode left OFFBOARD after we put it there (a pilot took over,
+  or PX4's own failsafe switched mode) -- we must not fight the pilot;
+- ``failsafe``: it reports CRITICAL/EMERGENCY system status;
+- ``disarmed``: it disarmed in the air or was disarmed under us.
+
+The rest of the swarm is rebuilt without it by the control core (active mask), and a
+lost leader is re-elected there. Below ``min_vehicles`` the mission aborts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarm_ctl import px4
+from swarm_ctl.fleet import BoolArray, FleetState
+
+OFFBOARD = px4.custom_mode("OFFBOARD")
+
+
+@dataclass(frozen=True)
+class Drop:
+    """Vehicle row ``index`` left the formation at vehicle time ``t`` for ``reason``."""
+
+    index: int
+    vehicle_id: int
+    t: float
+    reason: str
+
+
+def check(
+    fleet: FleetState, active: BoolArray, now: float, link_timeout: float
+) -> tuple[Drop, ...]:
+    """Drops among the ``active`` vehicles at time ``now`` (vectorised, no I/O)."""
+    main_mode = (fleet.custom_mode >> 16) & 0xFF
+    reasons = (
+        ("silent", ~fleet.link_ok(now, link_timeout)),
+        ("failsafe", fleet.failsafe()),
+        ("disarmed", ~fleet.armed),
+        ("not offboard", main_mode != (OFFBOARD >> 16)),
+    )
+    left = active.copy()
+    drops = []
+    for reason, bad in reasons:
+        for i in np.flatnonzero(left & bad):
+            detail = reason
+            if reason == "not offboard":
+                detail = f"not offboard (now {fleet.mode(int(i))})"
+            drops.append(Drop(int(i), int(fleet.expected_ids[i]), now, detail))
+        left &= ~bad
+    return tuple(drops)

@@ -1,0 +1,176 @@
+"""The swarm's MAVLink I/O: one connection per vehicle, receiving, heartbeats, setpoints.
+
+This module knows how to talk to N vehicles and nothing about the flight: it folds
+every received message into :class:`FleetState`, routes COMMAND_ACKs, sends the GCS
+heartbeat and TIMESYNC pings, and streams the current velocity setpoints at a fixed
+rate. The flight sequence (:mod:`swarm_ctl.flight`) decides what the setpoints are.
+
+Setpoint path. The control task calls :meth:`Swarm.publish` with new setpoints; the
+streamer task wakes at once and sends them, and otherwise re-sends the last ones every
+period, which is PX4's offboard proof of life. Receiving happens in the transports'
+callbacks, so neither a slow consumer nor the control computation can hold a setpoint
+back for longer than one event-loop turn.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from swarm_ctl.clock import VehicleClock
+from swarm_ctl.commands import AckRouter
+from swarm_ctl.fleet import BoolArray, FleetState, FloatArray
+from swarm_ctl.links import Link
+from swarm_ctl.mavconn import MavConnection
+
+#: SET_POSITION_TARGET_LOCAL_NED type_mask: use vx, vy, vz only (ignore position,
+#: acceleration, yaw and yaw rate; PX4 then holds the current heading).
+VELOCITY_MASK = 0b1101_1100_0111
+MAV_FRAME_LOCAL_NED = 1
+MAV_TYPE_GCS = 6
+MAV_AUTOPILOT_INVALID = 8
+MAV_STATE_ACTIVE = 4
+
+
+class Swarm:
+    """MAVLink connections to every vehicle of a mission, plus the shared telemetry."""
+
+    def __init__(
+        self,
+        ids: list[int],
+        links: list[Link],
+        home: tuple[float, float, float],
+        clock: VehicleClock,
+        rate: float,
+        tap: Callable[[bytes], None] | None = None,
+    ) -> None:
+        self.ids = ids
+        self.clock = clock
+        self.rate = rate
+        self.fleet = FleetState(np.array(ids, dtype=np.int64), home)
+        self.acks = AckRouter()
+        self.conns = [MavConnection(i, link, self._on_message, tap) for i, link in enumerate(links)]
+        n = len(ids)
+        self.v_sp = np.zeros((n, 3))  # NED velocity setpoints
+        self.streaming = np.zeros(n, bool)
+        self._new_setpoints = asyncio.Event()
+        self._tasks: list[asyncio.Task[None]] = []
+        self._t0_ms = time.monotonic()
+        self.setpoints_sent = 0
+        self.on_setpoints: Callable[[float], None] | None = None  # for latency figures
+
+    # -- lifecycle ----------------------------------------------------------------------
+
+    async def open(self) -> None:
+        """Open every link and start the background tasks."""
+        for conn in self.conns:
+            try:
+                await conn.open()
+            except OSError as exc:
+                raise OSError(f"link {conn.link} (vehicle {self.ids[conn.index]}): {exc}") from exc
+        self._tasks = [
+            asyncio.create_task(self._heartbeats(), name="gcs-heartbeat"),
+            asyncio.create_task(self._timesync(), name="timesync"),
+            asyncio.create_task(self._stream(), name="setpoint-stream"),
+        ]
+
+    async def close(self) -> None:
+        for task in self._tasks:
+            task.cancel()
+        for task in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+        for conn in self.conns:
+            conn.close()
+
+    # -- receiving ----------------------------------------------------------------------
+
+    def _on_message(self, index: int, msg: Any) -> None:
+        self.fleet.apply(index, msg, self.clock.now())
+        if msg.get_type() == "COMMAND_ACK" and msg.get_srcSystem() == self.ids[index]:
+            self.acks.deliver(index, msg)
+
+    # -- periodic senders ---------------------------------------------------------------
+
+    def _boot_ms(self) -> int:
+        return int(self.clock.now() * 1000) & 0xFFFFFFFF
+
+    async def _heartbeats(self) -> None:
+        """GCS heartbeat at 1 Hz: PX4 refuses to arm without one (NAV_DLL_ACT)."""
+        while True:
+            for conn in self.conns:
+                conn.send(
+                    mavlink2.MAVLink_heartbeat_message(
+                        MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE, 3
+                    )
+                )
+            await self.clock.sleep(1.0)
+
+    async def _timesync(self) -> None:
+        """TIMESYNC pings at 1 Hz; the answers give each link's round-trip time."""
+        while True:
+            ts1 = int(self.clock.now() * 1e9)
+            for conn in self.conns:
+                conn.send(mavlink2.MAVLink_timesync_message(0, ts1))
+            await self.clock.sleep(1.0)
+
+    # -- setpoints ----------------------------------------------------------------------
+
+    def publish(self, v_en: FloatArray, vz_up: FloatArray, rows: BoolArray) -> None:
+        """New velocity setpoints (mission frame, up positive) for the ``rows`` vehicles."""
+        self.v_sp[rows, 0] = v_en[rows, 1]
+        self.v_sp[rows, 1] = v_en[rows, 0]
+        self.v_sp[rows, 2] = -vz_up[rows]
+        self._new_setpoints.set()
+
+    def start_streaming(self, rows: BoolArray) -> None:
+        """Begin (or keep) streaming the current setpoints to ``rows``."""
+        self.streaming |= rows
+        self._new_setpoints.set()
+
+    def stop_streaming(self, rows: BoolArray) -> None:
+        """Stop streaming to ``rows`` (dropped vehicles, vehicles told to land)."""
+        self.streaming &= ~rows
+
+    async def _stream(self) -> None:
+        period = 1.0 / self.rate
+        while True:
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self._new_setpoints.wait(), self.clock.wall(period))
+            self._new_setpoints.clear()
+            self.send_setpoints()
+
+    def send_setpoints(self) -> None:
+        """Send the current setpoint to every streaming vehicle, now."""
+        t_ms = self._boot_ms()
+        for i in np.flatnonzero(self.streaming):
+            vx, vy, vz = self.v_sp[i]
+            self.conns[i].send(
+                mavlink2.MAVLink_set_position_target_local_ned_message(
+                    t_ms,
+                    self.ids[i],
+                    1,
+                    MAV_FRAME_LOCAL_NED,
+                    VELOCITY_MASK,
+                    0.0,
+                    0.0,
+                    0.0,
+                    float(vx),
+                    float(vy),
+                    float(vz),
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                )
+            )
+        self.setpoints_sent += 1
+        if self.on_setpoints is not None:
+            self.on_setpoints(time.perf_counter())
