@@ -58,6 +58,7 @@ class MavConnection:
         if self._transport is None:
             return False
         raw = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256  # pack() does not advance it; send() would
         ok = self._transport.send(raw)
         if ok:
             self.sent += 1

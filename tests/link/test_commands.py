@@ -1,0 +1,96 @@
+"""COMMAND_LONG/ACK protocol edge cases against a scripted peer on a real socket."""
+
+from __future__ import annotations
+
+import asyncio
+from typing import Any
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink2
+
+from swarm_ctl import commands as cmd
+from swarm_ctl.clock import VehicleClock
+from swarm_ctl.commands import AckRouter, CommandError, command_long
+from swarm_ctl.fleet import FleetState
+from swarm_ctl.links import parse_link
+from swarm_ctl.mavconn import MavConnection
+from tests.link.conftest import ScriptedPeer, free_udp_port, open_peer
+
+HOME = (47.397742, 8.545594, 488.0)
+
+
+class Rig:
+    def __init__(self, conn: MavConnection, fleet: FleetState, acks: AckRouter) -> None:
+        self.conn, self.fleet, self.acks = conn, fleet, acks
+        self.clock = VehicleClock()
+
+    async def command(self, command: int, *params: float, **kw: Any) -> None:
+        await command_long(self.conn, self.fleet, self.acks, self.clock, command, params, **kw)
+
+
+async def rig() -> tuple[Rig, ScriptedPeer]:
+    port = free_udp_port()
+    fleet = FleetState(np.array([1]), HOME)
+    acks = AckRouter()
+    clock = VehicleClock()
+
+    def on_msg(i: int, msg: Any) -> None:
+        fleet.apply(i, msg, clock.now())
+        if msg.get_type() == "COMMAND_ACK":
+            acks.deliver(i, msg)
+
+    conn = MavConnection(0, parse_link(f"udpin://127.0.0.1:{port}"), on_msg, None)
+    await conn.open()
+    peer = await open_peer()
+    peer.send(mavlink2.MAVLink_heartbeat_message(2, 12, 1, 0, 3, 3), ("127.0.0.1", port))
+    async with asyncio.timeout(5):
+        while fleet.sysid[0] != 1:
+            await asyncio.sleep(0.005)
+    return Rig(conn, fleet, acks), peer
+
+
+def ack(command: int, result: int) -> Any:
+    return mavlink2.MAVLink_command_ack_message(command, result, 0, 0, 255, 190)
+
+
+async def test_refusal_carries_the_statustext() -> None:
+    r, peer = await rig()
+    task = asyncio.create_task(r.command(cmd.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
+    sent = await peer.next("COMMAND_LONG")
+    assert (sent.target_system, sent.target_component, sent.param1) == (1, 1, 1.0)
+    peer.send(mavlink2.MAVLink_statustext_message(3, b"Arming denied: no offboard signal"))
+    peer.send(ack(cmd.MAV_CMD_COMPONENT_ARM_DISARM, 1))
+    with pytest.raises(CommandError) as info:
+        await task
+    assert str(info.value) == (
+        "vehicle 1 refused arm/disarm (TEMPORARILY_REJECTED): Arming denied: no offboard signal"
+    )
+
+
+async def test_in_progress_waits_and_lost_ack_is_retried() -> None:
+    r, peer = await rig()
+    task = asyncio.create_task(r.command(cmd.MAV_CMD_NAV_LAND, timeout=0.2))
+    first = await peer.next("COMMAND_LONG")
+    assert first.confirmation == 0
+    # first try "lost": answer only the retry, with IN_PROGRESS first
+    second = await peer.next("COMMAND_LONG")
+    assert second.confirmation == 1
+    peer.send(ack(cmd.MAV_CMD_NAV_LAND, 5))
+    peer.send(ack(cmd.MAV_CMD_DO_SET_MODE, 0))  # an ACK for another command is not ours
+    await asyncio.sleep(0)
+    assert not task.done()
+    peer.send(ack(cmd.MAV_CMD_NAV_LAND, 0))
+    await asyncio.wait_for(task, 5)
+
+
+async def test_no_answer_after_retries() -> None:
+    r, peer = await rig()
+    with pytest.raises(CommandError, match="no COMMAND_ACK after 3 tries"):
+        await r.command(cmd.MAV_CMD_NAV_LAND, timeout=0.05, retries=2)
+    confirmations = []
+    while not peer.received.empty():
+        msg = peer.received.get_nowait()
+        if msg.get_type() == "COMMAND_LONG":
+            confirmations.append(msg.confirmation)
+    assert confirmations == [0, 1, 2]

@@ -1,0 +1,129 @@
+"""Transports on real sockets: udpin latches its first sender, udpout, tcp, serial (pty)."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import tty
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink2
+
+from swarm_ctl.links import LinkError, default_link, parse_link
+from swarm_ctl.mavconn import MavConnection
+from tests.link.conftest import free_udp_port, open_peer
+
+
+def test_link_urls() -> None:
+    assert parse_link("udpin://0.0.0.0:14540").port == 14540
+    assert parse_link("udpout://192.168.1.5:14550").host == "192.168.1.5"
+    assert parse_link("tcp://localhost:5760").kind == "tcp"
+    s = parse_link("serial:///dev/ttyUSB0:57600")
+    assert (s.device, s.baud) == ("/dev/ttyUSB0", 57600)
+    assert str(default_link(12)) == "udpin://0.0.0.0:14552"
+    for bad, words in [
+        ("udp://x:1", "unknown scheme"),
+        ("udpin://0.0.0.0", "HOST:PORT"),
+        ("udpin://0.0.0.0:99999", "1..65535"),
+        ("serial://ttyUSB0", "serial:///dev/DEVICE:BAUD"),
+        ("14540", "SCHEME://"),
+        ("udpout://300.1.1.1:5", "not a valid IP"),
+    ]:
+        with pytest.raises(LinkError, match=words):
+            parse_link(bad)
+
+
+def _collector() -> tuple[list[object], object]:
+    got: list[object] = []
+    return got, lambda i, msg: got.append(msg)
+
+
+async def _wait(cond: object, timeout: float = 5.0) -> None:
+    assert callable(cond)
+    async with asyncio.timeout(timeout):
+        while not cond():
+            await asyncio.sleep(0.005)
+
+
+async def test_udpin_latches_first_sender_and_taps_both_ways() -> None:
+    port = free_udp_port()
+    got, on_msg = _collector()
+    tapped: list[bytes] = []
+    conn = MavConnection(0, parse_link(f"udpin://127.0.0.1:{port}"), on_msg, tapped.append)  # type: ignore[arg-type]
+    await conn.open()
+    hb = mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3)
+    assert not conn.send(hb)  # no peer yet: nowhere to send, and nothing blocks
+    vehicle = await open_peer()
+    vehicle.send(mavlink2.MAVLink_heartbeat_message(2, 12, 1, 0, 3, 3), ("127.0.0.1", port))
+    await _wait(lambda: got)
+    assert conn.send(hb)
+    answer = await vehicle.next("HEARTBEAT")
+    assert answer.type == 6 and answer.get_srcSystem() == 255
+    intruder = await open_peer()
+    intruder.send(mavlink2.MAVLink_heartbeat_message(2, 12, 1, 0, 3, 3), ("127.0.0.1", port))
+    await _wait(lambda: len(got) == 2)
+    conn.send(hb)
+    await vehicle.next("HEARTBEAT")  # still to the first sender, as PX4 latches
+    assert intruder.received.empty()
+    assert len(tapped) == 4 and conn.sent == 2 and conn.unsent == 1
+    conn.close()
+
+
+async def test_udpout_and_garbage_is_counted_not_fatal() -> None:
+    vehicle = await open_peer()
+    assert vehicle.transport is not None
+    port = vehicle.transport.get_extra_info("sockname")[1]
+    got, on_msg = _collector()
+    conn = MavConnection(0, parse_link(f"udpout://127.0.0.1:{port}"), on_msg, None)  # type: ignore[arg-type]
+    await conn.open()
+    conn.send(mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))
+    await vehicle.next("HEARTBEAT")
+    assert vehicle.transport is not None and vehicle.addr is not None
+    vehicle.transport.sendto(b"\xfd\x09garbage" + os.urandom(64), vehicle.addr)
+    vehicle.send(mavlink2.MAVLink_heartbeat_message(2, 12, 1, 0, 3, 3))
+    await _wait(lambda: got)
+    assert got[-1].get_type() == "HEARTBEAT"  # type: ignore[attr-defined]
+    conn.close()
+
+
+async def test_tcp_client() -> None:
+    received: asyncio.Queue[bytes] = asyncio.Queue()
+
+    async def serve(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        mav = mavlink2.MAVLink(None, 1, 1)
+        writer.write(mavlink2.MAVLink_heartbeat_message(2, 12, 1, 0, 3, 3).pack(mav))
+        received.put_nowait(await reader.read(1024))
+        writer.close()
+
+    server = await asyncio.start_server(serve, "127.0.0.1", 0)
+    port = server.sockets[0].getsockname()[1]
+    got, on_msg = _collector()
+    conn = MavConnection(0, parse_link(f"tcp://127.0.0.1:{port}"), on_msg, None)  # type: ignore[arg-type]
+    await conn.open()
+    await _wait(lambda: got)
+    conn.send(mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))
+    data = await asyncio.wait_for(received.get(), 5)
+    (msg,) = mavlink2.MAVLink(None, 1, 1).parse_buffer(data)
+    assert msg.type == 6
+    conn.close()
+    server.close()
+
+
+async def test_serial_over_a_pty() -> None:
+    master, slave = os.openpty()
+    tty.setraw(master)
+    tty.setraw(slave)
+    got, on_msg = _collector()
+    conn = MavConnection(0, parse_link(f"serial://{os.ttyname(slave)}:57600"), on_msg, None)  # type: ignore[arg-type]
+    await conn.open()
+    mav = mavlink2.MAVLink(None, 1, 1)
+    os.write(master, mavlink2.MAVLink_heartbeat_message(2, 12, 1, 0, 3, 3).pack(mav))
+    await _wait(lambda: got)
+    conn.send(mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))
+    loop = asyncio.get_running_loop()
+    data = await asyncio.wait_for(loop.run_in_executor(None, os.read, master, 1024), 5)
+    (msg,) = mavlink2.MAVLink(None, 1, 1).parse_buffer(data)
+    assert msg.type == 6
+    conn.close()
+    os.close(master)
+    os.close(slave)
