@@ -35,6 +35,7 @@ class MavConnection:
         self._on_message = on_message
         self._tap = tap
         self._transport: Transport | None = None
+        self._datagrams = link.kind in ("udpin", "udpout")
         self.sent = 0
         self.unsent = 0
         self.bad = 0
@@ -44,6 +45,12 @@ class MavConnection:
         self._transport = await open_transport(self.link, self._received)
 
     def _received(self, data: bytes) -> None:
+        if self._datagrams:
+            # A MAVLink frame never spans UDP datagrams: forget any partial frame a
+            # corrupt or hostile datagram left behind, or it would swallow the next one.
+            self.mav.buf = bytearray()
+            self.mav.buf_index = 0
+            self.mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
         msgs = self.mav.parse_buffer(data) or ()
         for msg in msgs:
             if msg.get_type() == "BAD_DATA":
