@@ -1,0 +1,7 @@
+"""``python -m sitl_stub``."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())

@@ -1,0 +1,164 @@
+"""``sitl-stub``: run N simulated PX4 vehicles until Ctrl-C / SIGTERM, then report."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import signal
+import sys
+from pathlib import Path
+
+from . import telemetry
+from .faults import FaultPlan, parse_at
+from .geo import parse_home
+from .mission_file import MissionError, load
+from .server import Stub, StubConfig
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="sitl-stub",
+        description="MAVLink point-mass vehicles that behave like PX4 SITL toward a GCS.",
+    )
+    p.add_argument("--vehicles", type=int, default=None, help="number of vehicles")
+    p.add_argument("--base-port", type=int, default=14540, help="vehicle i sends to this + i")
+    p.add_argument(
+        "--bind-base-port",
+        type=int,
+        default=0,
+        help="vehicle i binds this + i (default: an ephemeral port each)",
+    )
+    p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second")
+    p.add_argument("--home", type=parse_home, default=None, help="LAT,LON,ALT of the home point")
+    p.add_argument("--mission", type=Path, default=None, help="mission YAML (starts, obstacles)")
+    p.add_argument("--seed", type=int, default=0, help="seed for every random choice")
+    p.add_argument(
+        "--rates",
+        choices=sorted(telemetry.PROFILES),
+        default="onboard",
+        help="telemetry rate profile",
+    )
+    p.add_argument(
+        "--rate",
+        action="append",
+        default=[],
+        metavar="MSG=HZ",
+        help="override one stream's rate, e.g. LOCAL_POSITION_NED=50",
+    )
+    p.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a PX4 parameter on every vehicle",
+    )
+    p.add_argument("--drop", type=float, default=0.0, help="datagram loss probability, each way")
+    p.add_argument("--latency", type=float, default=0.0, help="added delay each way, wall s")
+    p.add_argument(
+        "--kill",
+        action="append",
+        default=[],
+        type=parse_at,
+        metavar="ID@T",
+        help="vehicle ID goes silent at simulated time T",
+    )
+    p.add_argument(
+        "--battery-fail",
+        action="append",
+        default=[],
+        type=parse_at,
+        metavar="ID@T",
+        help="vehicle ID's battery fails at simulated time T",
+    )
+    p.add_argument("--report", type=Path, default=None, help="write a JSON summary on exit")
+    p.add_argument(
+        "--duration", type=float, default=None, help="stop after this many simulated seconds"
+    )
+    return p
+
+
+def _pairs(items: list[str], what: str) -> list[tuple[str, float]]:
+    out = []
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep:
+            raise SystemExit(f"sitl-stub: --{what} wants NAME=VALUE, got {item!r}")
+        out.append((name.strip(), float(value)))
+    return out
+
+
+def config_from_args(args: argparse.Namespace) -> StubConfig:
+    """Translate the command line into a StubConfig (errors exit with a message)."""
+    mission = None
+    if args.mission is not None:
+        try:
+            mission = load(args.mission)
+        except MissionError as exc:
+            raise SystemExit(f"sitl-stub: {exc}") from exc
+    if args.vehicles is None and mission is None:
+        raise SystemExit("sitl-stub: give --vehicles N or --mission FILE")
+    try:
+        rates = {telemetry.stream_id(n): hz for n, hz in _pairs(args.rate, "rate")}
+        faults = FaultPlan(args.drop, args.latency, list(args.kill), list(args.battery_fail))
+    except ValueError as exc:
+        raise SystemExit(f"sitl-stub: {exc}") from exc
+    return StubConfig(
+        vehicles=args.vehicles,
+        base_port=args.base_port,
+        bind_base_port=args.bind_base_port,
+        speed=args.speed,
+        home=args.home,
+        mission=mission,
+        seed=args.seed,
+        rates=args.rates,
+        rate_overrides=rates,
+        params=dict(_pairs(args.param, "param")),
+        faults=faults,
+    )
+
+
+async def run(config: StubConfig, report: Path | None, duration: float | None) -> int:
+    """Run until a signal (or the simulated duration), then print and write the summary."""
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+    async with Stub(config) as stub:
+        first, last = config.base_port, config.base_port + stub.n - 1
+        print(
+            f"sitl-stub: {stub.n} vehicles up, sending to {config.target_host}:{first}..{last}, "
+            f"speed {config.speed:g}x",
+            flush=True,
+        )
+        while not stop.is_set():
+            if duration is not None and stub.sim_time >= duration:
+                break
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(stop.wait(), timeout=0.1)
+        truth = stub.truth()
+    collisions = truth["collisions"]
+    print(
+        f"sitl-stub: stopped at t={truth['sim_time']:.1f}s, {len(collisions)} collisions, "
+        f"real-time factor {truth['realtime_factor']:.2f}",
+        flush=True,
+    )
+    if report is not None:
+        report.write_text(json.dumps(truth, indent=1))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point."""
+    args = _parser().parse_args(argv)
+    config = config_from_args(args)
+    try:
+        return asyncio.run(run(config, args.report, args.duration))
+    except OSError as exc:
+        print(f"sitl-stub: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,119 @@
+"""Ground truth: collisions between vehicles and with mission obstacles.
+
+Positions are judged in the mission frame (x east, y north, metres from home). A vehicle
+pair collides while its 3-D distance is below the safety radius; a vehicle collides with an
+obstacle while its horizontal distance to the obstacle (zero inside a circle) is below the
+safety radius (obstacles are columns / walls of unlimited height). Each contact is recorded
+once, from the time it starts to the time it ends, with the closest distance reached.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .mission_file import Circle, Obstacle, Polyline
+
+BRUTE_FORCE_MAX = 256
+
+
+@dataclass
+class Contact:
+    """One collision: vehicles a and b (system ids) or vehicle a and obstacle b (index)."""
+
+    kind: str
+    a: int
+    b: int
+    t_start: float
+    min_distance: float
+    t_end: float | None = None
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "kind": self.kind,
+            "a": self.a,
+            "b": self.b,
+            "t_start": round(self.t_start, 3),
+            "t_end": None if self.t_end is None else round(self.t_end, 3),
+            "min_distance": round(self.min_distance, 3),
+        }
+
+
+def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    ab = b - a
+    t = np.clip(((p - a) @ ab) / max(float(ab @ ab), 1e-12), 0.0, 1.0)
+    return np.linalg.norm(p - (a + t[:, None] * ab), axis=1)
+
+
+def obstacle_distance(obstacle: Obstacle, xy: np.ndarray) -> np.ndarray:
+    """Horizontal distance of each point to the obstacle (0 inside a circle)."""
+    if isinstance(obstacle, Circle):
+        d = np.linalg.norm(xy - np.asarray(obstacle.center), axis=1) - obstacle.radius
+        return np.maximum(d, 0.0)
+    assert isinstance(obstacle, Polyline)
+    pts = np.asarray(obstacle.points, dtype=float)
+    if len(pts) == 1:
+        return np.linalg.norm(xy - pts[0], axis=1)
+    return np.min([_segment_distance(xy, pts[k], pts[k + 1]) for k in range(len(pts) - 1)], axis=0)
+
+
+class CollisionMonitor:
+    """Tracks contacts as the fleet moves."""
+
+    def __init__(
+        self,
+        sysids: list[int],
+        starts_xy: np.ndarray,
+        safety_radius: float,
+        obstacles: tuple[Obstacle, ...],
+    ) -> None:
+        self.sysids = sysids
+        self.starts_xy = starts_xy
+        self.radius = safety_radius
+        self.obstacles = obstacles
+        self.active: dict[tuple[str, int, int], Contact] = {}
+        self.contacts: list[Contact] = []
+
+    def world(self, local_ned: np.ndarray) -> np.ndarray:
+        """Mission-frame (east, north, up) of local NED positions."""
+        return np.column_stack(
+            (
+                self.starts_xy[:, 0] + local_ned[:, 1],
+                self.starts_xy[:, 1] + local_ned[:, 0],
+                -local_ned[:, 2],
+            )
+        )
+
+    def _pairs(self, p: np.ndarray) -> list[tuple[int, int, float]]:
+        n = len(p)
+        if n < 2:
+            return []
+        if n <= BRUTE_FORCE_MAX:
+            d = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=2)
+            i, j = np.nonzero(np.triu(d < self.radius, k=1))
+            return [(int(a), int(b), float(d[a, b])) for a, b in zip(i, j, strict=True)]
+        tree = cKDTree(p)
+        pairs = tree.query_pairs(self.radius, output_type="ndarray")
+        return [(int(a), int(b), float(np.linalg.norm(p[a] - p[b]))) for a, b in pairs]
+
+    def check(self, t: float, local_ned: np.ndarray) -> None:
+        """Update contacts for the positions at time t."""
+        p = self.world(local_ned)
+        seen: dict[tuple[str, int, int], float] = {}
+        for a, b, d in self._pairs(p):
+            seen[("vehicle", self.sysids[a], self.sysids[b])] = d
+        for k, obstacle in enumerate(self.obstacles):
+            dist = obstacle_distance(obstacle, p[:, :2])
+            for a in np.flatnonzero(dist < self.radius).tolist():
+                seen[("obstacle", self.sysids[a], k)] = float(dist[a])
+        for key, d in seen.items():
+            contact = self.active.get(key)
+            if contact is None:
+                contact = Contact(key[0], key[1], key[2], t, d)
+                self.active[key] = contact
+                self.contacts.append(contact)
+            contact.min_distance = min(contact.min_distance, d)
+        for key in [k for k in self.active if k not in seen]:
+            self.active.pop(key).t_end = t

@@ -1,0 +1,152 @@
+"""Point-mass multicopters, all vehicles stepped at once with numpy.
+
+Each vehicle's velocity follows a commanded velocity with a first-order lag (time constant
+``tau``), under horizontal/vertical acceleration limits and speed limits, roughly how PX4's
+position controller makes a multicopter respond. The commanded velocity comes from the
+vehicle's Guidance: position targets through a P gain, velocity targets directly,
+acceleration-only targets as feed-forward. Positions are each vehicle's local NED frame
+(origin at its start point on the ground, so the ground is z = 0 and z < 0 is up).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+NAN = float("nan")
+GRAVITY = 9.81
+POS_GAIN = 1.0  # 1/s, PX4 MPC_XY_P / MPC_Z_P ≈ 0.95 / 1.0
+YAW_GAIN = 2.0  # 1/s
+YAW_RATE_MAX = math.radians(60.0)
+GROUND_EPS = 0.02  # m above ground that still counts as ground contact
+LIFTOFF_VZ = -0.3  # m/s: a commanded climb faster than this lifts off
+
+
+@dataclass(frozen=True)
+class Guidance:
+    """What the flight controller asks of the point mass; NaN = not controlled."""
+
+    pos: tuple[float, float, float] = (NAN, NAN, NAN)
+    vel: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    acc: tuple[float, float, float] = (NAN, NAN, NAN)
+    yaw: float = NAN
+    yaw_rate: float = NAN
+    max_xy: float = 12.0
+    max_up: float = 3.0
+    max_down: float = 1.5
+
+
+HOLD_STILL = Guidance()
+
+
+class Fleet:
+    """State and guidance arrays of all vehicles; ``step`` advances them together."""
+
+    def __init__(self, n: int, tau: float = 0.25) -> None:
+        self.n = n
+        self.tau = tau
+        self.pos = np.zeros((n, 3))
+        self.vel = np.zeros((n, 3))
+        self.acc = np.zeros((n, 3))
+        self.yaw = np.zeros(n)
+        self.yaw_rate = np.zeros(n)
+        self.armed = np.zeros(n, dtype=bool)
+        self.g_pos = np.full((n, 3), NAN)
+        self.g_vel = np.zeros((n, 3))
+        self.g_acc = np.full((n, 3), NAN)
+        self.g_yaw = np.full(n, NAN)
+        self.g_yaw_rate = np.full(n, NAN)
+        self.max_xy = np.full(n, 12.0)
+        self.max_up = np.full(n, 3.0)
+        self.max_down = np.full(n, 1.5)
+        self.acc_hor = np.full(n, 5.0)
+        self.acc_up = np.full(n, 4.0)
+        self.acc_down = np.full(n, 3.0)
+
+    def set_guidance(self, i: int, g: Guidance) -> None:
+        """Install vehicle i's guidance (called only when it changes)."""
+        self.g_pos[i] = g.pos
+        self.g_vel[i] = g.vel
+        self.g_acc[i] = g.acc
+        self.g_yaw[i] = g.yaw
+        self.g_yaw_rate[i] = g.yaw_rate
+        self.max_xy[i] = g.max_xy
+        self.max_up[i] = g.max_up
+        self.max_down[i] = g.max_down
+
+    def on_ground(self) -> np.ndarray:
+        """Vehicles touching the ground."""
+        return self.pos[:, 2] >= -GROUND_EPS
+
+    def _commanded_velocity(self) -> np.ndarray:
+        """Velocity each controller asks for, before limits."""
+        has_pos = ~np.isnan(self.g_pos)
+        has_vel = ~np.isnan(self.g_vel)
+        has_acc = ~np.isnan(self.g_acc)
+        v = np.where(has_pos, POS_GAIN * (np.nan_to_num(self.g_pos) - self.pos), 0.0)
+        v = v + np.where(has_vel, np.nan_to_num(self.g_vel), 0.0)
+        acc_only = has_acc & ~has_pos & ~has_vel
+        v = np.where(acc_only, self.vel + np.nan_to_num(self.g_acc) * self.tau, v)
+        # Speed limits of the controller.
+        h = np.hypot(v[:, 0], v[:, 1])
+        scale = np.where(h > self.max_xy, self.max_xy / np.maximum(h, 1e-9), 1.0)
+        v[:, 0] *= scale
+        v[:, 1] *= scale
+        v[:, 2] = np.clip(v[:, 2], -self.max_up, self.max_down)
+        return v
+
+    def _acceleration(self, v_cmd: np.ndarray) -> np.ndarray:
+        """First-order lag toward v_cmd plus feed-forward, under acceleration limits."""
+        a = (v_cmd - self.vel) / self.tau
+        ff = ~np.isnan(self.g_acc) & (~np.isnan(self.g_vel) | ~np.isnan(self.g_pos))
+        a = a + np.where(ff, np.nan_to_num(self.g_acc), 0.0)
+        h = np.hypot(a[:, 0], a[:, 1])
+        scale = np.where(h > self.acc_hor, self.acc_hor / np.maximum(h, 1e-9), 1.0)
+        a[:, 0] *= scale
+        a[:, 1] *= scale
+        a[:, 2] = np.clip(a[:, 2], -self.acc_up, self.acc_down)
+        return a
+
+    def _yaw_step(self, dt: float) -> None:
+        err = np.mod(np.nan_to_num(self.g_yaw) - self.yaw + np.pi, 2 * np.pi) - np.pi
+        rate = np.where(
+            ~np.isnan(self.g_yaw),
+            YAW_GAIN * err,
+            np.where(~np.isnan(self.g_yaw_rate), np.nan_to_num(self.g_yaw_rate), 0.0),
+        )
+        rate = np.where(self.armed & ~self.on_ground(), rate, 0.0)
+        self.yaw_rate = np.clip(rate, -YAW_RATE_MAX, YAW_RATE_MAX)
+        self.yaw = np.mod(self.yaw + self.yaw_rate * dt + np.pi, 2 * np.pi) - np.pi
+
+    def step(self, dt: float) -> None:
+        """Advance every vehicle by dt seconds."""
+        v_cmd = self._commanded_velocity()
+        a = self._acceleration(v_cmd)
+        grounded = self.on_ground()
+        # Armed on the ground: no lift-off unless a climb is commanded (thrust too low).
+        stay = grounded & (v_cmd[:, 2] > LIFTOFF_VZ)
+        a[stay] = 0.0
+        # Disarmed: on the ground nothing moves, in the air it falls.
+        falling = ~self.armed
+        a[falling] = (0.0, 0.0, GRAVITY)
+        self.acc = a
+        self.vel += a * dt
+        self.pos += self.vel * dt
+        below = self.pos[:, 2] > 0.0
+        self.pos[below, 2] = 0.0
+        # Ground contact stops the mass (no bounce, no sliding without a climb command).
+        self.vel[below | stay | (grounded & falling)] = 0.0
+        self._yaw_step(dt)
+
+    def attitude(self) -> tuple[np.ndarray, np.ndarray]:
+        """Roll and pitch (rad) that would produce the current acceleration."""
+        c, s = np.cos(self.yaw), np.sin(self.yaw)
+        fwd = c * self.acc[:, 0] + s * self.acc[:, 1]
+        right = -s * self.acc[:, 0] + c * self.acc[:, 1]
+        lift = np.maximum(GRAVITY - self.acc[:, 2], 1.0)
+        pitch = np.arctan2(-fwd, lift)
+        roll = np.arctan2(right * np.cos(pitch), lift)
+        flying = self.armed & ~self.on_ground()
+        return np.where(flying, roll, 0.0), np.where(flying, pitch, 0.0)

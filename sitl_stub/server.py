@@ -1,0 +1,430 @@
+"""The stub process: one asyncio loop, one UDP endpoint per vehicle, one simulated clock.
+
+Each tick (``tick`` wall seconds) advances simulated time by ``speed × elapsed``, steps the
+physics of every vehicle at once, runs the commanders on their period, sends the telemetry
+that is due (all of one vehicle's messages bundled into one datagram, as PX4 does), and
+records collisions. Incoming datagrams are handled as they arrive.
+
+Like PX4 SITL, vehicle i sends to 127.0.0.1:(base_port + i) until it hears from someone,
+then latches the first sender's address as its partner.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import functools
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from . import telemetry as T
+from .collisions import CollisionMonitor
+from .dynamics import Fleet
+from .faults import FaultPlan, LinkFaults
+from .geo import PX4_DEFAULT_HOME, GeoPoint
+from .mission_file import MissionInfo, StartSpec, grid_starts
+from .params import ParamStore
+from .vehicle import Kin, Out, SendNow, SetInterval, Vehicle, VehicleConfig
+from .wire import parse_datagram, spec
+
+MAX_DATAGRAM = 1400
+COMMANDER_PERIOD = 0.05  # simulated s between commander updates
+PHYSICS_DT = 0.01  # simulated s per physics substep
+MAX_TICK_ADVANCE = 0.25  # simulated s per tick at most; if the host lags, time slows
+HANDLED = frozenset(
+    spec_id for spec_id in (0, 11, 20, 21, 23, 69, 75, 76, 84, 111) if spec(spec_id) is not None
+)  # HEARTBEAT SET_MODE PARAM_REQUEST_READ/LIST PARAM_SET MANUAL_CONTROL COMMAND_INT/LONG
+#   SET_POSITION_TARGET_LOCAL_NED TIMESYNC
+
+
+@dataclass
+class StubConfig:
+    """Everything that defines a stub run (the CLI builds one of these)."""
+
+    vehicles: int | None = None
+    base_port: int = 14540
+    bind_base_port: int = 0  # 0: each vehicle binds an ephemeral port
+    speed: float = 1.0
+    home: GeoPoint | None = None
+    mission: MissionInfo | None = None
+    seed: int = 0
+    rates: str | dict[int, float] = "onboard"
+    rate_overrides: dict[int, float] = field(default_factory=dict)
+    params: dict[str, float] = field(default_factory=dict)
+    faults: FaultPlan = field(default_factory=FaultPlan)
+    tick: float = 0.01  # wall seconds between ticks
+    target_host: str = "127.0.0.1"
+
+    def starts(self) -> tuple[StartSpec, ...]:
+        """Start positions and system ids (mission file, else a 5 m grid)."""
+        if self.mission is not None and self.mission.starts:
+            starts = self.mission.starts
+            n = self.vehicles if self.vehicles is not None else len(starts)
+            if n > len(starts):
+                raise ValueError(f"mission places {len(starts)} vehicles, {n} requested")
+            return starts[:n]
+        return grid_starts(self.vehicles if self.vehicles is not None else 1)
+
+    def origin_home(self) -> GeoPoint:
+        if self.home is not None:
+            return self.home
+        if self.mission is not None:
+            return self.mission.home
+        return PX4_DEFAULT_HOME
+
+
+class _Endpoint(asyncio.DatagramProtocol):
+    """One vehicle's UDP socket."""
+
+    def __init__(self, stub: Stub, index: int) -> None:
+        self.stub = stub
+        self.index = index
+        self.transport: asyncio.DatagramTransport | None = None
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = transport  # type: ignore[assignment]
+
+    def datagram_received(self, data: bytes, addr: tuple[str | Any, int]) -> None:
+        self.stub._on_datagram(self.index, data, addr)
+
+    def error_received(self, exc: Exception) -> None:
+        self.stub.socket_errors += 1  # e.g. ICMP port unreachable: nobody listening yet
+
+
+class Stub:
+    """N simulated PX4 vehicles. Use ``async with Stub(cfg) as stub:`` inside a loop."""
+
+    def __init__(self, config: StubConfig) -> None:
+        self.config = config
+        starts = config.starts()
+        self.starts = starts
+        self.n = len(starts)
+        home = config.origin_home()
+        self.home = home
+        self.origins = [home.offset(s.y, s.x) for s in starts]
+        self.vehicles = [
+            Vehicle(
+                VehicleConfig(
+                    s.sysid,
+                    streamable=T.STREAMABLE,
+                    requestable=T.REQUESTABLE,
+                    origin_alt=home.alt,
+                ),
+                ParamStore(config.params),
+            )
+            for s in starts
+        ]
+        self.fleet = Fleet(self.n)
+        rng = np.random.default_rng(config.seed)
+        rates = T.PROFILES[config.rates] if isinstance(config.rates, str) else config.rates
+        self.scheduler = T.Scheduler(self.n, {**rates, **config.rate_overrides}, rng)
+        self.encoder = T.Encoder(self.vehicles, self.origins)
+        mission = config.mission
+        self.collisions = CollisionMonitor(
+            [s.sysid for s in starts],
+            np.array([[s.x, s.y] for s in starts], dtype=float).reshape(-1, 2),
+            mission.safety_radius if mission else 1.0,
+            mission.obstacles if mission else (),
+        )
+        self.links = LinkFaults(config.faults, config.seed)
+        self.killed = np.zeros(self.n, dtype=bool)
+        self.partners: list[tuple[str, int]] = [
+            (config.target_host, config.base_port + i) for i in range(self.n)
+        ]
+        self.latched = [False] * self.n
+        self.endpoints: list[_Endpoint] = []
+        self.local_ports: list[int] = []
+        self.sim_time = 0.0
+        self.socket_errors = 0
+        self.bad_datagrams = 0
+        self.datagrams_in = 0
+        self.datagrams_out = 0
+        self.messages_out = 0
+        self._pending_kills = sorted((t, sid) for sid, t in config.faults.kills)
+        self._pending_battery = sorted((t, sid) for sid, t in config.faults.battery_fails)
+        self._index = {s.sysid: i for i, s in enumerate(starts)}
+        self._next_commander = 0.0
+        self._kin: dict[int, Kin] = {}
+        self._snap: T.Snapshot | None = None
+        self._task: asyncio.Task[None] | None = None
+        self._wall_start = 0.0
+        self._stopping = asyncio.Event()
+
+    # ------------------------------------------------------------ lifecycle
+    async def start(self) -> None:
+        """Bind every endpoint and start the clock."""
+        loop = asyncio.get_running_loop()
+        for i in range(self.n):
+            port = self.config.bind_base_port + i if self.config.bind_base_port else 0
+            transport, proto = await loop.create_datagram_endpoint(
+                functools.partial(_Endpoint, self, i), local_addr=("0.0.0.0", port)
+            )
+            self.endpoints.append(proto)
+            self.local_ports.append(transport.get_extra_info("sockname")[1])
+        self._snapshot()
+        self._wall_start = time.monotonic()
+        self._task = asyncio.create_task(self._run(), name="sitl-stub-clock")
+
+    async def stop(self) -> None:
+        """Stop the clock and close every socket."""
+        if self._task is not None:
+            self._task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._task
+            self._task = None
+        for ep in self.endpoints:
+            if ep.transport is not None:
+                ep.transport.close()
+
+    async def __aenter__(self) -> Stub:
+        await self.start()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.stop()
+
+    @property
+    def realtime_factor(self) -> float:
+        """Achieved simulated seconds per wall second, divided by the requested speed."""
+        wall = time.monotonic() - self._wall_start
+        return self.sim_time / wall / self.config.speed if wall > 0 else 1.0
+
+    # ------------------------------------------------------------ faults / truth
+    def index_of(self, sysid: int) -> int:
+        return self._index[sysid]
+
+    def kill(self, sysid: int) -> None:
+        """The vehicle's link goes silent both ways (it keeps flying on its failsafes)."""
+        i = self._index[sysid]
+        if not self.killed[i]:
+            self.killed[i] = True
+            self.vehicles[i]._log(self.sim_time, "link killed")
+
+    def fail_battery(self, sysid: int) -> None:
+        """The vehicle's battery reports failure (PX4 then runs COM_LOW_BAT_ACT)."""
+        i = self._index[sysid]
+        self.vehicles[i].fail_battery(self.sim_time)
+        self.vehicles[i]._log(self.sim_time, "battery failed")
+
+    def set_drop(self, probability: float) -> None:
+        self.config.faults.drop = probability
+
+    def set_latency(self, seconds: float) -> None:
+        self.config.faults.latency = seconds
+
+    def position_world(self, sysid: int) -> tuple[float, float, float]:
+        """Ground-truth (east, north, up) in the mission frame."""
+        i = self._index[sysid]
+        w = self.collisions.world(self.fleet.pos[i : i + 1])[0]
+        return float(w[0]), float(w[1]), float(w[2])
+
+    def truth(self) -> dict[str, Any]:
+        """Ground truth for tests and the --report file."""
+        world = self.collisions.world(self.fleet.pos)
+        vehicles = []
+        for i, v in enumerate(self.vehicles):
+            vehicles.append(
+                {
+                    "sysid": v.cfg.sysid,
+                    "index": i,
+                    "target_port": self.config.base_port + i,
+                    "local_port": self.local_ports[i] if self.local_ports else None,
+                    "start": [self.starts[i].x, self.starts[i].y],
+                    "position": [round(float(c), 3) for c in world[i]],
+                    "local_ned": [round(float(c), 3) for c in self.fleet.pos[i]],
+                    "velocity_ned": [round(float(c), 3) for c in self.fleet.vel[i]],
+                    "armed": v.armed,
+                    "mode": v.mode.label,
+                    "killed": bool(self.killed[i]),
+                    "battery": round(v.battery, 4),
+                    "setpoints_dropped": v.setpoints_dropped,
+                    "log": [{"t": e.t, "event": e.event} for e in v.log],
+                }
+            )
+        return {
+            "sim_time": round(self.sim_time, 3),
+            "speed": self.config.speed,
+            "realtime_factor": round(self.realtime_factor, 3),
+            "home": {"lat": self.home.lat, "lon": self.home.lon, "alt": self.home.alt},
+            "safety_radius": self.collisions.radius,
+            "vehicles": vehicles,
+            "collisions": [c.as_dict() for c in self.collisions.contacts],
+            "datagrams": {
+                "in": self.datagrams_in,
+                "out": self.datagrams_out,
+                "messages_out": self.messages_out,
+                "dropped_by_fault": self.links.dropped,
+                "malformed": self.bad_datagrams,
+            },
+        }
+
+    # ------------------------------------------------------------ clock
+    async def _run(self) -> None:
+        tick = self.config.tick
+        last = time.monotonic()
+        next_wake = last + tick
+        while True:
+            delay = next_wake - time.monotonic()
+            await asyncio.sleep(max(delay, 0.0))
+            now_wall = time.monotonic()
+            advance = min((now_wall - last) * self.config.speed, MAX_TICK_ADVANCE)
+            last = now_wall
+            next_wake = max(next_wake + tick, now_wall)
+            self.step(advance)
+
+    def step(self, advance: float) -> None:
+        """Advance simulated time by ``advance`` seconds and do one tick's work."""
+        steps = max(1, math.ceil(advance / PHYSICS_DT - 1e-9))
+        for _ in range(steps):
+            self.fleet.step(advance / steps)
+        self.sim_time += advance
+        self._snapshot()
+        self._scheduled_faults()
+        if self.sim_time >= self._next_commander:
+            self._commanders(COMMANDER_PERIOD)
+            self._next_commander += COMMANDER_PERIOD
+            if self._next_commander < self.sim_time:
+                self._next_commander = self.sim_time + COMMANDER_PERIOD
+        self._telemetry()
+        self.collisions.check(self.sim_time, self.fleet.pos)
+
+    def _snapshot(self) -> None:
+        f = self.fleet
+        roll, pitch = f.attitude()
+        self._snap = T.Snapshot(
+            self.sim_time,
+            f.pos.tolist(),
+            f.vel.tolist(),
+            f.acc.tolist(),
+            f.yaw.tolist(),
+            f.yaw_rate.tolist(),
+            roll.tolist(),
+            pitch.tolist(),
+        )
+        self._kin.clear()
+
+    def kin(self, i: int) -> Kin:
+        """Vehicle i's point mass now (cached per tick)."""
+        k = self._kin.get(i)
+        if k is None:
+            assert self._snap is not None
+            p, v = self._snap.pos[i], self._snap.vel[i]
+            k = self._kin[i] = Kin(p[0], p[1], p[2], v[0], v[1], v[2], self._snap.yaw[i])
+        return k
+
+    def _scheduled_faults(self) -> None:
+        while self._pending_kills and self._pending_kills[0][0] <= self.sim_time:
+            _, sysid = self._pending_kills.pop(0)
+            self.kill(sysid)
+        while self._pending_battery and self._pending_battery[0][0] <= self.sim_time:
+            _, sysid = self._pending_battery.pop(0)
+            self.fail_battery(sysid)
+
+    def _commanders(self, dt: float) -> None:
+        t = self.sim_time
+        for i, v in enumerate(self.vehicles):
+            actions = v.update(t, self.kin(i), dt)
+            if actions:
+                self._apply(i, actions)
+            self._sync(i, v)
+
+    def _sync(self, i: int, v: Vehicle) -> None:
+        if v.guidance_dirty:
+            self.fleet.set_guidance(i, v.guidance)
+            v.guidance_dirty = False
+        self.fleet.armed[i] = v.armed
+
+    def _telemetry(self) -> None:
+        snap = self._snap
+        assert snap is not None
+        active = ~self.killed
+        out: dict[int, list[bytes]] = {}
+        build = self.encoder.build
+        for msgid, idx in self.scheduler.due(self.sim_time, active):
+            for i in idx.tolist():
+                frame = build(i, msgid, snap)
+                bucket = out.get(i)
+                if bucket is None:
+                    out[i] = [frame]
+                else:
+                    bucket.append(frame)
+        for i, frames in out.items():
+            self._send(i, frames)
+
+    # ------------------------------------------------------------ I/O
+    def _apply(self, i: int, actions: list[Any]) -> None:
+        frames: list[bytes] = []
+        for a in actions:
+            if isinstance(a, Out):
+                frames.append(self.encoder.frame(i, a.name, a.fields))
+            elif isinstance(a, SetInterval):
+                self.scheduler.set_interval(i, a.msgid, a.interval, self.sim_time)
+            elif isinstance(a, SendNow):
+                assert self._snap is not None
+                frames.append(self.encoder.build(i, a.msgid, self._snap))
+        if frames and not self.killed[i]:
+            self._send(i, frames)
+
+    def _send(self, i: int, frames: list[bytes]) -> None:
+        """Bundle frames into datagrams (≤ MAX_DATAGRAM) and send them to the partner."""
+        self.messages_out += len(frames)
+        chunk: list[bytes] = []
+        size = 0
+        for f in frames:
+            if size + len(f) > MAX_DATAGRAM and chunk:
+                self._sendto(i, b"".join(chunk))
+                chunk, size = [], 0
+            chunk.append(f)
+            size += len(f)
+        if chunk:
+            self._sendto(i, b"".join(chunk))
+
+    def _sendto(self, i: int, data: bytes) -> None:
+        if self.links.drop():
+            return
+        latency = self.config.faults.latency
+        if latency > 0:
+            asyncio.get_running_loop().call_later(latency, self._raw_send, i, data)
+        else:
+            self._raw_send(i, data)
+
+    def _raw_send(self, i: int, data: bytes) -> None:
+        transport = self.endpoints[i].transport
+        if transport is None or transport.is_closing() or self.killed[i]:
+            return
+        try:
+            transport.sendto(data, self.partners[i])
+            self.datagrams_out += 1
+        except OSError:
+            self.socket_errors += 1
+
+    def _on_datagram(self, i: int, data: bytes, addr: tuple[str | Any, int]) -> None:
+        if self.killed[i] or self.links.drop():
+            return
+        latency = self.config.faults.latency
+        if latency > 0:
+            asyncio.get_running_loop().call_later(latency, self._handle_datagram, i, data, addr)
+        else:
+            self._handle_datagram(i, data, addr)
+
+    def _handle_datagram(self, i: int, data: bytes, addr: tuple[str | Any, int]) -> None:
+        if self.killed[i]:
+            return
+        self.datagrams_in += 1
+        if not self.latched[i]:
+            self.latched[i] = True
+            self.partners[i] = (str(addr[0]), int(addr[1]))
+        v = self.vehicles[i]
+        try:
+            for inc in parse_datagram(data, HANDLED):
+                actions = v.handle(inc.msg, (inc.src_sys, inc.src_comp), self.sim_time, self.kin(i))
+                if actions:
+                    self._apply(i, actions)
+        except Exception:  # a hostile datagram must never take the stub down
+            self.bad_datagrams += 1
+            return
+        self._sync(i, v)

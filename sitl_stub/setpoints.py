@@ -1,0 +1,94 @@
+"""SET_POSITION_TARGET_LOCAL_NED as PX4 reads it: target, frame and type_mask rules.
+
+A setpoint that passes these rules is "valid": it refreshes the offboard proof of life
+whatever the current mode, and moves the vehicle only in OFFBOARD. Anything else is
+dropped without a reply (PX4 never ACKs setpoints) and does not count as proof of life.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+NAN = float("nan")
+
+IGNORE_X, IGNORE_Y, IGNORE_Z = 1, 2, 4
+IGNORE_VX, IGNORE_VY, IGNORE_VZ = 8, 16, 32
+IGNORE_AX, IGNORE_AY, IGNORE_AZ = 64, 128, 256
+FORCE = 512
+IGNORE_YAW = 1024
+IGNORE_YAW_RATE = 2048
+IGNORE_POS = IGNORE_X | IGNORE_Y | IGNORE_Z
+IGNORE_VEL = IGNORE_VX | IGNORE_VY | IGNORE_VZ
+IGNORE_ACC = IGNORE_AX | IGNORE_AY | IGNORE_AZ
+
+FRAME_LOCAL_NED = 1
+FRAME_BODY_NED = 8
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """A valid setpoint in the vehicle's local NED frame; NaN = not controlled."""
+
+    pos: Vec3
+    vel: Vec3
+    acc: Vec3
+    yaw: float
+    yaw_rate: float
+
+
+@dataclass(frozen=True)
+class Dropped:
+    """Why a setpoint was dropped (kept for ground truth and tests, never sent)."""
+
+    reason: str
+
+
+def _pick(mask: int, bits: tuple[int, int, int], values: Vec3) -> Vec3:
+    """Fields whose ignore bit is clear and whose value is finite; the rest NaN."""
+    a, b, c = (
+        v if not mask & bit and math.isfinite(v) else NAN
+        for bit, v in zip(bits, values, strict=True)
+    )
+    return (a, b, c)
+
+
+def _rotate(yaw: float, v: Vec3) -> Vec3:
+    """Body (forward/right/down, heading ``yaw``) to NED; NaN components stay NaN."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    fx = 0.0 if math.isnan(v[0]) else v[0]
+    fy = 0.0 if math.isnan(v[1]) else v[1]
+    if math.isnan(v[0]) and math.isnan(v[1]):
+        return (NAN, NAN, v[2])
+    return (c * fx - s * fy, s * fx + c * fy, v[2])
+
+
+def _any(v: Vec3) -> bool:
+    return not all(math.isnan(x) for x in v)
+
+
+def parse(msg: Any, sysid: int, compid: int, yaw_now: float) -> Setpoint | Dropped:
+    """Apply PX4's rules to a SET_POSITION_TARGET_LOCAL_NED message."""
+    if msg.target_system not in (0, sysid) or msg.target_component not in (0, compid):
+        return Dropped("wrong target")
+    frame = msg.coordinate_frame
+    if frame not in (FRAME_LOCAL_NED, FRAME_BODY_NED):
+        return Dropped(f"unsupported frame {frame}")
+    mask = msg.type_mask
+    pos = _pick(mask, (IGNORE_X, IGNORE_Y, IGNORE_Z), (msg.x, msg.y, msg.z))
+    vel = _pick(mask, (IGNORE_VX, IGNORE_VY, IGNORE_VZ), (msg.vx, msg.vy, msg.vz))
+    acc = _pick(mask, (IGNORE_AX, IGNORE_AY, IGNORE_AZ), (msg.afx, msg.afy, msg.afz))
+    if frame == FRAME_BODY_NED:
+        pos = (NAN, NAN, NAN)
+        vel = _rotate(yaw_now, vel)
+        acc = _rotate(yaw_now, acc)
+    if _any(acc) and mask & FORCE:
+        return Dropped("force setpoints not supported")
+    if not (_any(pos) or _any(vel) or _any(acc)):
+        return Dropped("no position, velocity or acceleration")
+    yaw = msg.yaw if not mask & IGNORE_YAW and math.isfinite(msg.yaw) else NAN
+    yaw_rate = msg.yaw_rate if not mask & IGNORE_YAW_RATE and math.isfinite(msg.yaw_rate) else NAN
+    return Setpoint(pos, vel, acc, yaw, yaw_rate)

@@ -1,0 +1,400 @@
+"""Telemetry: which messages each vehicle streams, when, and how each one is built.
+
+Rates default to PX4's "onboard" MAVLink profile (the API/offboard link of SITL); a
+``light`` profile keeps only 20 Hz position for big swarms. SET_MESSAGE_INTERVAL changes
+one vehicle's stream. The scheduler keeps a next-due time per (stream, vehicle) in numpy
+arrays so deciding what is due costs one vector comparison per stream per tick, whatever
+the swarm size; the builders pack frames with ``wire`` (no pymavlink CRC in the hot path).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from . import wire
+
+if TYPE_CHECKING:
+    from .geo import GeoPoint
+    from .vehicle import Vehicle
+
+HEARTBEAT = 0
+SYS_STATUS = 1
+GPS_RAW_INT = 24
+ATTITUDE = 30
+ATTITUDE_QUATERNION = 31
+LOCAL_POSITION_NED = 32
+GLOBAL_POSITION_INT = 33
+GPS_GLOBAL_ORIGIN = 49
+POSITION_TARGET_LOCAL_NED = 85
+TIMESYNC = 111
+BATTERY_STATUS = 147
+AUTOPILOT_VERSION = 148
+ALTITUDE = 141
+EXTENDED_SYS_STATE = 245
+HOME_POSITION = 242
+
+ONBOARD_RATES: dict[int, float] = {
+    LOCAL_POSITION_NED: 100.0,
+    ATTITUDE: 100.0,
+    ATTITUDE_QUATERNION: 100.0,
+    GLOBAL_POSITION_INT: 50.0,
+    ALTITUDE: 10.0,
+    POSITION_TARGET_LOCAL_NED: 10.0,
+    TIMESYNC: 10.0,
+    SYS_STATUS: 5.0,
+    EXTENDED_SYS_STATE: 5.0,
+    BATTERY_STATUS: 0.5,
+    HOME_POSITION: 0.5,
+    HEARTBEAT: 1.0,
+    GPS_RAW_INT: 0.0,
+}
+LIGHT_RATES: dict[int, float] = {
+    **{k: 0.0 for k in ONBOARD_RATES},
+    LOCAL_POSITION_NED: 20.0,
+    GLOBAL_POSITION_INT: 5.0,
+    ATTITUDE: 5.0,
+    SYS_STATUS: 1.0,
+    EXTENDED_SYS_STATE: 1.0,
+    BATTERY_STATUS: 0.5,
+    HOME_POSITION: 0.5,
+    HEARTBEAT: 1.0,
+    TIMESYNC: 1.0,
+}
+PROFILES = {"onboard": ONBOARD_RATES, "light": LIGHT_RATES}
+STREAMABLE = frozenset(ONBOARD_RATES)
+REQUESTABLE = frozenset(
+    {AUTOPILOT_VERSION, HOME_POSITION, GPS_GLOBAL_ORIGIN, *ONBOARD_RATES} - {TIMESYNC}
+)
+
+
+def stream_id(name: str) -> int:
+    """Message id of a stream given by name (``LOCAL_POSITION_NED``)."""
+    msgid = getattr(mavlink, f"MAVLINK_MSG_ID_{name.upper()}", None)
+    if msgid is None or msgid not in STREAMABLE:
+        raise ValueError(f"not a stream the stub sends: {name}")
+    return int(msgid)
+
+
+class Scheduler:
+    """Next-due times of every (stream, vehicle), staggered so load spreads over ticks."""
+
+    def __init__(self, n: int, rates: dict[int, float], rng: np.random.Generator) -> None:
+        self.defaults = {m: (1.0 / hz if hz > 0 else 0.0) for m, hz in rates.items()}
+        self.interval = {m: np.full(n, iv) for m, iv in self.defaults.items()}
+        self.next_due = {m: rng.uniform(0.0, max(iv, 0.01), n) for m, iv in self.defaults.items()}
+
+    def set_interval(self, i: int, msgid: int, interval: float | None, now: float) -> None:
+        """interval seconds; 0 = off; None = back to the profile default."""
+        iv = self.defaults[msgid] if interval is None else interval
+        self.interval[msgid][i] = iv
+        self.next_due[msgid][i] = now
+
+    def due(self, now: float, active: np.ndarray) -> list[tuple[int, np.ndarray]]:
+        """Streams and the vehicles for which they are due now; advances their timers."""
+        out = []
+        for msgid, nxt in self.next_due.items():
+            iv = self.interval[msgid]
+            mask = (nxt <= now) & (iv > 0) & active
+            if not mask.any():
+                continue
+            idx = np.flatnonzero(mask)
+            nxt[idx] += iv[idx]
+            late = idx[nxt[idx] <= now]
+            nxt[late] = now + iv[late] * 0.5  # never burst to catch up; rate caps at tick
+            out.append((msgid, idx))
+        return out
+
+
+@dataclass
+class Snapshot:
+    """Plain-Python copies of the fleet arrays for one tick (numpy scalars are slow)."""
+
+    now: float
+    pos: list[list[float]]
+    vel: list[list[float]]
+    acc: list[list[float]]
+    yaw: list[float]
+    yaw_rate: list[float]
+    roll: list[float]
+    pitch: list[float]
+
+
+SENSORS = 1 | 2 | 4 | 8 | 32 | 0x400 | 0x800 | 0x1000 | 0x2000 | 0x4000 | 0x8000 | 0x200000
+BATTERY_BIT = 0x2000000
+PREARM_BIT = 0x10000000
+CAPABILITIES = 2 | 8 | 16 | 128 | 8192  # PARAM_FLOAT COMMAND_INT BYTEWISE SET_POS_TARGET MAVLINK2
+PX4_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # v1.15.0 official
+
+
+def _quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
+
+
+def _type_mask(pos: tuple[float, ...], vel: tuple[float, ...], acc: tuple[float, ...]) -> int:
+    mask = 0
+    for bit, v in enumerate((*pos, *vel, *acc)):
+        if math.isnan(v):
+            mask |= 1 << bit
+    return mask
+
+
+class Encoder:
+    """Builds every telemetry message for a vehicle index; keeps the MAVLink sequence."""
+
+    def __init__(self, vehicles: list[Vehicle], origins: list[GeoPoint]) -> None:
+        self.vehicles = vehicles
+        self.origins = origins
+        self.seq = [0] * len(vehicles)
+        self.specs = {m: wire.spec(m) for m in (*ONBOARD_RATES, *REQUESTABLE)}
+        self.builders: dict[int, Callable[[int, Snapshot], dict[str, Any]]] = {
+            HEARTBEAT: self._heartbeat,
+            SYS_STATUS: self._sys_status,
+            EXTENDED_SYS_STATE: self._ext_state,
+            LOCAL_POSITION_NED: self._local_position,
+            GLOBAL_POSITION_INT: self._global_position,
+            ATTITUDE: self._attitude,
+            ATTITUDE_QUATERNION: self._attitude_q,
+            ALTITUDE: self._altitude,
+            POSITION_TARGET_LOCAL_NED: self._position_target,
+            TIMESYNC: self._timesync,
+            BATTERY_STATUS: self._battery,
+            HOME_POSITION: self._home,
+            GPS_GLOBAL_ORIGIN: self._origin,
+            AUTOPILOT_VERSION: self._version,
+            GPS_RAW_INT: self._gps_raw,
+        }
+
+    def frame(self, i: int, name_or_id: str | int, fields: dict[str, Any]) -> bytes:
+        """Encode one message for vehicle i with its next sequence number."""
+        msgid = name_or_id if isinstance(name_or_id, int) else _id_of(name_or_id)
+        ms = self.specs.get(msgid) or wire.spec(msgid)
+        assert ms is not None
+        seq = self.seq[i]
+        self.seq[i] = (seq + 1) & 0xFF
+        return wire.encode(seq, self.vehicles[i].cfg.sysid, self.vehicles[i].cfg.compid, ms, fields)
+
+    def build(self, i: int, msgid: int, snap: Snapshot) -> bytes:
+        """The current value of stream ``msgid`` for vehicle i."""
+        return self.frame(i, msgid, self.builders[msgid](i, snap))
+
+    @staticmethod
+    def _ms(snap: Snapshot) -> int:
+        return int(snap.now * 1000.0) & 0xFFFFFFFF
+
+    def _heartbeat(self, i: int, snap: Snapshot) -> dict[str, Any]:
+        v = self.vehicles[i]
+        return {
+            "type": 2,
+            "autopilot": 12,
+            "base_mode": v.mode.base_mode(v.armed),
+            "custom_mode": v.mode.custom_mode,
+            "system_status": v.system_status,
+            "mavlink_version": 3,
+        }
+
+    def _sys_status(self, i: int, snap: Snapshot) -> dict[str, Any]:
+        v = self.vehicles[i]
+        present = SENSORS | BATTERY_BIT | PREARM_BIT
+        health = SENSORS
+        if v.health_ok() and not v.battery_failed:
+            health |= BATTERY_BIT
+        if v.armed or v.arming_refusal(snap.now) is None:
+            health |= PREARM_BIT
+        return {
+            "onboard_control_sensors_present": present,
+            "onboard_control_sensors_enabled": present,
+            "onboard_control_sensors_health": health,
+            "load": 250,
+            "voltage_battery": int(_voltage(v.battery) * 1000),
+            "current_battery": 1000 if v.armed else 50,
+            "battery_remaining": round(v.battery * 100),
+        }
+
+    def _ext_state(self, i: int, snap: Snapshot) -> dict[str, Any]:
+        return {"vtol_state": 0, "landed_state": self.vehicles[i].landed_state}
+
+    def _local_position(self, i: int, snap: Snapshot) -> dict[str, Any]:
+        p, v = snap.pos[i], snap.vel[i]
+        return {
+            "time_boot_ms": self._ms(snap),
+            "x": p[0], "y": p[1], "z": p[2],
+            "vx": v[0], "vy": v[1], "vz": v[2],
+        }  # fmt: skip
+
+    def _geo(self, i: int, snap: Snapshot) -> GeoPoint:
+        p = snap.pos[i]
+        return self.origins[i].offset(p[0], p[1], -p[2])
+
+    def _global_position(self, i: int, snap: Snapshot) -> dict[str, Any]:
+        g, v = self._geo(i, snap), snap.vel[i]
+        home_z = self.vehicles[i].home[2]
+        hdg = math.degrees(snap.yaw[i]) % 360.0
+        return {
+            "time_boot_ms": self._ms(snap),
+            "lat": round(g.lat * 1e7),
+            "lon": round(g.lon * 1e7),
+            "alt": round(g.alt * 1000),
+            "relative_alt": round((home_z - snap.pos[i][2]) * 1000),
+            "vx": round(v[0] * 100),
+            "vy": round(v[1] * 100),
+            "vz": round(v[2] * 100),
+            "hdg": int(hdg * 100) % 36000,
+        }
+
+    def _attitude(self, i: int, snap: Snapshot) -> dict[str, Any]:
+        return {
+            "time_boot_ms": self._ms(snap),
+            "roll": snap.roll[i],
+            "pitch": snap.pitch[i],
+            "yaw": snap.yaw[i],
+            "rollspeed": 0.0,
+            "pitchspeed": 0.0,
+            "yawspeed": snap.yaw_rate[i],
+        }
+
+    def _attitude_q(self, i: int, snap: Snapshot) -> dict[str, Any]:
+        q = _quaternion(snap.roll[i], snap.pitch[i], snap.yaw[i])
+        return {
+            "time_boot_ms": self._ms(snap),
+            "q1": q[0], "q2": q[1], "q3": q[2], "q4": q[3],
+            "rollspeed": 0.0, "pitchspeed": 0.0, "yawspeed": snap.yaw_rate[i],
+            "repr_offset_q": [0.0, 0.0, 0.0, 0.0],
+        }  # fmt: skip
+
+    def _altitude(self, i: int, snap: Snapshot) -> dict[str, Any]:
+        z = snap.pos[i][2]
+        amsl = self.origins[i].alt - z
+        rel = self.vehicles[i].home[2] - z
+        return {
+            "time_usec": int(snap.now * 1e6),
+            "altitude_monotonic": amsl,
+            "altitude_amsl": amsl,
+            "altitude_local": -z,
+            "altitude_relative": rel,
+            "altitude_terrain": -z,
+            "bottom_clearance": -z,
+        }
+
+    def _position_target(self, i: int, snap: Snapshot) -> dict[str, Any]:
+        g = self.vehicles[i].guidance
+        mask = _type_mask(g.pos, g.vel, g.acc)
+        if math.isnan(g.yaw):
+            mask |= 1024
+        if math.isnan(g.yaw_rate):
+            mask |= 2048
+        return {
+            "time_boot_ms": self._ms(snap),
+            "coordinate_frame": 1,
+            "type_mask": mask,
+            "x": g.pos[0], "y": g.pos[1], "z": g.pos[2],
+            "vx": g.vel[0], "vy": g.vel[1], "vz": g.vel[2],
+            "afx": g.acc[0], "afy": g.acc[1], "afz": g.acc[2],
+            "yaw": g.yaw, "yaw_rate": g.yaw_rate,
+        }  # fmt: skip
+
+    def _timesync(self, i: int, snap: Snapshot) -> dict[str, Any]:
+        return {"tc1": 0, "ts1": int(snap.now * 1e9), "target_system": 0, "target_component": 0}
+
+    def _battery(self, i: int, snap: Snapshot) -> dict[str, Any]:
+        v = self.vehicles[i]
+        mv = int(_voltage(v.battery) * 1000)
+        return {
+            "id": 0,
+            "battery_function": 1,
+            "type": 1,
+            "temperature": 2500,
+            "voltages": [mv] + [65535] * 9,
+            "current_battery": 1000 if v.armed else 50,
+            "current_consumed": int((1.0 - v.battery) * 5000),
+            "energy_consumed": -1,
+            "battery_remaining": round(v.battery * 100),
+            "time_remaining": int(v.battery * 1200),
+            "charge_state": min(v.battery_level() + 1, 6) if not v.battery_failed else 6,
+            "voltages_ext": [0, 0, 0, 0],
+            "mode": 0,
+            "fault_bitmask": 1 << 7 if v.battery_failed else 0,  # MAV_BATTERY_FAULT_CELL_FAIL
+        }
+
+    def _home(self, i: int, snap: Snapshot) -> dict[str, Any]:
+        hx, hy, hz = self.vehicles[i].home
+        g = self.origins[i].offset(hx, hy, -hz)
+        return {
+            "latitude": round(g.lat * 1e7),
+            "longitude": round(g.lon * 1e7),
+            "altitude": round(g.alt * 1000),
+            "x": hx, "y": hy, "z": hz,
+            "q": [1.0, 0.0, 0.0, 0.0],
+            "approach_x": 0.0, "approach_y": 0.0, "approach_z": 0.0,
+            "time_usec": int(snap.now * 1e6),
+        }  # fmt: skip
+
+    def _origin(self, i: int, snap: Snapshot) -> dict[str, Any]:
+        o = self.origins[i]
+        return {
+            "latitude": round(o.lat * 1e7),
+            "longitude": round(o.lon * 1e7),
+            "altitude": round(o.alt * 1000),
+            "time_usec": int(snap.now * 1e6),
+        }
+
+    def _gps_raw(self, i: int, snap: Snapshot) -> dict[str, Any]:
+        g = self._geo(i, snap)
+        v = snap.vel[i]
+        return {
+            "time_usec": int(snap.now * 1e6),
+            "fix_type": 3,
+            "lat": round(g.lat * 1e7),
+            "lon": round(g.lon * 1e7),
+            "alt": round(g.alt * 1000),
+            "eph": 80,
+            "epv": 120,
+            "vel": int(math.hypot(v[0], v[1]) * 100),
+            "cog": int(math.degrees(math.atan2(v[1], v[0])) % 360 * 100),
+            "satellites_visible": 12,
+        }
+
+    def _version(self, i: int, snap: Snapshot) -> dict[str, Any]:
+        sysid = self.vehicles[i].cfg.sysid
+        return {
+            "capabilities": CAPABILITIES,
+            "flight_sw_version": PX4_VERSION,
+            "middleware_sw_version": PX4_VERSION,
+            "os_sw_version": 0,
+            "board_version": 0,
+            "flight_custom_version": [0] * 8,
+            "middleware_custom_version": [0] * 8,
+            "os_custom_version": [0] * 8,
+            "vendor_id": 0,
+            "product_id": 0,
+            "uid": 0x5354_5542_0000_0000 | sysid,
+            "uid2": [0] * 18,
+        }
+
+
+def _voltage(remaining: float) -> float:
+    """4S pack: 3.5 V per cell empty, 4.2 V full."""
+    return 4 * (3.5 + 0.7 * remaining)
+
+
+_NAME_TO_ID: dict[str, int] = {}
+
+
+def _id_of(name: str) -> int:
+    msgid = _NAME_TO_ID.get(name)
+    if msgid is None:
+        msgid = _NAME_TO_ID[name] = int(getattr(mavlink, f"MAVLINK_MSG_ID_{name}"))
+    return msgid

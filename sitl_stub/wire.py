@@ -1,0 +1,191 @@
+"""MAVLink 2 framing with a fast CRC: encode outgoing frames, split and check incoming ones.
+
+pymavlink supplies the message definitions (struct layout, CRC extra, field order) but its
+pure-Python CRC costs ~10 µs per frame, which alone would eat a core at 1,000 vehicles.
+CRC-16/MCRF4XX is the bit-reflected form of CRC-CCITT, so it can be computed with the C
+implementation in ``binascii.crc_hqx`` on bit-reversed bytes (~0.4 µs per frame).
+"""
+
+from __future__ import annotations
+
+import binascii
+import struct
+from collections.abc import Iterator
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink
+
+_REV8 = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
+_REV16 = [int(f"{i:016b}"[::-1], 2) for i in range(65536)]
+_HEADER = struct.Struct("<BBBBBBBHB")  # stx len incompat compat seq sys comp msgid(lo16) msgid(hi8)
+_V1_HEADER = struct.Struct("<BBBBBB")
+STX_V2 = 0xFD
+STX_V1 = 0xFE
+SIGNED_FLAG = 0x01
+
+
+def x25crc(data: bytes, crc: int = 0xFFFF) -> int:
+    """CRC-16/MCRF4XX of ``data`` (MAVLink's checksum), continuing from ``crc``."""
+    return _REV16[binascii.crc_hqx(data.translate(_REV8), _REV16[crc])]
+
+
+class MessageSpec:
+    """Everything needed to pack and unpack one message type, taken from pymavlink."""
+
+    __slots__ = ("array_lengths", "cls", "crc_extra", "msgid", "names", "perm", "size", "struct")
+
+    def __init__(self, cls: Any) -> None:
+        self.cls = cls
+        self.msgid: int = cls.id
+        self.crc_extra: int = cls.crc_extra
+        self.struct: struct.Struct = cls.unpacker
+        self.size: int = cls.unpacker.size
+        self.names: list[str] = list(cls.ordered_fieldnames)
+        # pymavlink lists array_lengths in wire (ordered_fieldnames) order.
+        self.array_lengths: list[int] = list(cls.array_lengths)
+        # Without numeric arrays the wire tuple maps 1:1 to constructor arguments.
+        self.perm: list[int] | None = None
+        if not any(
+            a and cls.fieldtypes[cls.fieldnames.index(n)] != "char"
+            for n, a in zip(self.names, self.array_lengths, strict=True)
+        ):
+            self.perm = [self.names.index(n) for n in cls.fieldnames]
+
+    def values(self, fields: dict[str, Any]) -> list[Any]:
+        """Flatten named fields into struct order (arrays expanded, missing fields zero)."""
+        out: list[Any] = []
+        for name, alen in zip(self.names, self.array_lengths, strict=True):
+            value = fields.get(name, 0)
+            if alen and not isinstance(value, bytes | str):
+                seq = [] if isinstance(value, int) else list(value)
+                seq += [0] * (alen - len(seq))
+                out.extend(seq[:alen])
+            elif isinstance(value, str):
+                out.append(value.encode())
+            else:
+                out.append(value)
+        return out
+
+
+_SPECS: dict[int, MessageSpec] = {}
+
+
+def spec(msgid: int) -> MessageSpec | None:
+    """The MessageSpec for a message id of the common dialect, or None if unknown."""
+    found = _SPECS.get(msgid)
+    if found is None:
+        cls = mavlink.mavlink_map.get(msgid)
+        if cls is None:
+            return None
+        found = _SPECS[msgid] = MessageSpec(cls)
+    return found
+
+
+def spec_of(cls: Any) -> MessageSpec:
+    """The MessageSpec of a pymavlink message class."""
+    found = spec(cls.id)
+    assert found is not None
+    return found
+
+
+def frame(seq: int, sysid: int, compid: int, ms: MessageSpec, payload: bytes) -> bytes:
+    """One MAVLink 2 frame around an already packed payload (trailing zeros truncated)."""
+    body = payload.rstrip(b"\0") or b"\0"
+    msgid = ms.msgid
+    header = _HEADER.pack(
+        STX_V2, len(body), 0, 0, seq & 0xFF, sysid, compid, msgid & 0xFFFF, msgid >> 16
+    )
+    crc = x25crc(bytes((ms.crc_extra,)), x25crc(header[1:] + body))
+    return header + body + crc.to_bytes(2, "little")
+
+
+def encode(seq: int, sysid: int, compid: int, ms: MessageSpec, fields: dict[str, Any]) -> bytes:
+    """Pack named fields into one MAVLink 2 frame."""
+    return frame(seq, sysid, compid, ms, ms.struct.pack(*ms.values(fields)))
+
+
+class Incoming:
+    """A decoded message plus who sent it (the pymavlink object carries the fields)."""
+
+    __slots__ = ("msg", "src_comp", "src_sys")
+
+    def __init__(self, msg: Any, src_sys: int, src_comp: int) -> None:
+        self.msg = msg
+        self.src_sys = src_sys
+        self.src_comp = src_comp
+
+
+def _decode(ms: MessageSpec, payload: bytes) -> Any:
+    """Build the pymavlink message object from a (possibly truncated) payload."""
+    if len(payload) < ms.size:
+        payload = payload + bytes(ms.size - len(payload))
+    flat = ms.struct.unpack(payload[: ms.size])
+    if ms.perm is not None:
+        return ms.cls(*[flat[j] for j in ms.perm])
+    fields: dict[str, Any] = {}
+    i = 0
+    for name, alen in zip(ms.names, ms.array_lengths, strict=True):
+        if alen and not isinstance(flat[i], bytes):
+            fields[name] = list(flat[i : i + alen])
+            i += alen
+        else:
+            fields[name] = flat[i]  # char arrays stay bytes: pymavlink decodes them
+            i += 1
+    return ms.cls(**fields)
+
+
+def parse_datagram(data: bytes, wanted: frozenset[int] | None = None) -> Iterator[Incoming]:
+    """Yield every valid frame in a datagram; garbage and bad CRCs are skipped, never raised.
+
+    A datagram may hold several frames (PX4 and MAVSDK both bundle). ``wanted`` limits
+    decoding to the message ids the caller handles; others are checked and dropped.
+    """
+    i = 0
+    n = len(data)
+    while i < n:
+        stx = data[i]
+        if stx == STX_V2:
+            if i + 12 > n:
+                return
+            plen = data[i + 1]
+            incompat = data[i + 2]
+            end = i + 10 + plen + 2
+            sig = 13 if incompat & SIGNED_FLAG else 0
+            if end + sig > n:
+                return
+            msgid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
+            src_sys, src_comp = data[i + 5], data[i + 6]
+            payload = data[i + 10 : i + 10 + plen]
+            crc_bytes = data[end - 2 : end]
+            head = data[i + 1 : i + 10]
+        elif stx == STX_V1:
+            if i + 8 > n:
+                return
+            plen = data[i + 1]
+            end = i + 6 + plen + 2
+            sig = 0
+            if end > n:
+                return
+            msgid = data[i + 5]
+            src_sys, src_comp = data[i + 3], data[i + 4]
+            payload = data[i + 6 : i + 6 + plen]
+            crc_bytes = data[end - 2 : end]
+            head = data[i + 1 : i + 6]
+        else:
+            i += 1
+            continue
+        ms = spec(msgid)
+        if ms is None or (wanted is not None and msgid not in wanted):
+            i = end + sig
+            continue
+        crc = x25crc(bytes((ms.crc_extra,)), x25crc(head + payload))
+        if crc != int.from_bytes(crc_bytes, "little") or plen > ms.size:
+            i += 1  # resynchronise on the next start byte
+            continue
+        try:
+            msg = _decode(ms, payload)
+        except (struct.error, TypeError, ValueError):
+            i = end + sig
+            continue
+        yield Incoming(msg, src_sys, src_comp)
+        i = end + sig
