@@ -1,0 +1,147 @@
+"""Formation geometry (section III, eq. 2–6) and closest points on obstacles.
+
+The formation is a line of ``n`` virtual nodes spaced ``d`` apart through the leader.
+Its direction is the unit vector ``n_ld = R(θ)(cos δ_d, sin δ_d)``, i.e. the heading θ
+of the leader toward the target turned counter-clockwise by δ_d (eq. 2–3 with the
+standard rotation matrix; the paper's two matrices only differ in the sign convention
+of θ). Points are complex numbers x + i·y (:mod:`swarm_ctl.control.plane`).
+
+Node order: nodes are stored *along the line*, node ``m`` at ``p_l + (m − L)·d·n_ld``
+where ``L`` is the leader's node: ``L = 0`` for the row formation (eq. 4/5, offsets
+0 … n−1) and ``L = ⌊n/2⌋`` for the centred formation (eq. 6, offsets −⌊n/2⌋ … ⌈n/2⌉−1).
+Storing them in line order (rather than eq. 6's index that jumps from one side of the
+leader to the other) makes "the neighbour one step closer to the leader" simply
+``m − sign(m − L)``, and the closest node to a point its rounded, clamped projection
+onto the line.
+
+Heading near the target: θ = atan2(p_t − p_l) is undefined at the target and swings
+wildly close to it, which would spin the whole formation. Between ``2·r^τ`` and ``r^τ``
+the heading is blended linearly into the approach direction a = (cos β_d, sin β_d) and
+equals it inside ``r^τ``. The orientation controller has brought the leader onto the
+approach line by then, so the two directions agree and the blend only removes the
+singularity.
+"""
+
+from __future__ import annotations
+
+import cmath
+
+import numpy as np
+
+from swarm_ctl.control.params import Circle, ControlParams, FloatArray, Obstacle, Polyline
+from swarm_ctl.control.plane import ComplexArray, point, to_xy
+
+SHAPES = ("row", "centred")
+
+
+def leader_node_index(shape: str, n_nodes: int) -> int:
+    """Index of the leader's own node in line order (0 for row, ⌊n/2⌋ for centred)."""
+    if shape == "row":
+        return 0
+    if shape == "centred":
+        return n_nodes // 2
+    raise ValueError(f"unknown formation shape {shape!r}; expected one of {SHAPES}")
+
+
+def node_offsets(shape: str, n_nodes: int) -> FloatArray:
+    """Signed node offsets in units of d, in line order (eq. 4–6)."""
+    return np.arange(n_nodes, dtype=np.float64) - leader_node_index(shape, n_nodes)
+
+
+def formation_heading(zl: complex, params: ControlParams) -> complex:
+    """Unit heading h of the formation: toward the target, the approach line near it.
+
+    Far from the target h = (p_t − p_l)/‖p_t − p_l‖ (the θ of eq. 3). Between 2·r^τ and
+    r^τ it blends linearly into a = (cos β_d, sin β_d), and inside r^τ it is a.
+    """
+    a = cmath.exp(1j * params.approach_angle)
+    rel = point(params.target) - zl
+    dist = abs(rel)
+    r = params.reach_radius
+    if dist <= r:
+        return a
+    w = min(1.0, (dist - r) / r)
+    h = w * rel / dist + (1.0 - w) * a
+    norm = abs(h)
+    return a if norm < 1e-9 else h / norm  # exactly opposed halfway: keep a
+
+
+def formation_direction(zl: complex, params: ControlParams) -> complex:
+    """Unit vector n_ld along the node line: the heading turned by δ_d (eq. 2–4)."""
+    return formation_heading(zl, params) * cmath.exp(1j * params.angle)
+
+
+def formation_nodes(
+    leader: tuple[float, float] | complex, n_nodes: int, params: ControlParams
+) -> FloatArray:
+    """Virtual node positions (n_nodes, 2) in line order (node L is the leader's)."""
+    zl = leader if isinstance(leader, complex) else point(leader)
+    e = formation_direction(zl, params)
+    z = zl + node_offsets(params.shape, n_nodes) * (params.spacing * e)
+    return to_xy(z)
+
+
+class ObstacleSet:
+    """Obstacles compiled into complex arrays once, so a step costs few numpy calls.
+
+    Circles are (centre, radius) arrays; polylines are padded to the same number of
+    segments by repeating their last segment (a repeated segment yields the same
+    closest point, so padding changes nothing).
+    """
+
+    def __init__(self, obstacles: tuple[Obstacle, ...]) -> None:
+        circles = [o for o in obstacles if isinstance(o, Circle)]
+        lines = [o for o in obstacles if isinstance(o, Polyline)]
+        self.count = len(circles) + len(lines)
+        self.centers = np.array([point(c.center) for c in circles], dtype=np.complex128)
+        self.radii = np.array([c.radius for c in circles], dtype=np.float64)
+        n_seg = max((len(p.points) - 1 for p in lines), default=0)
+        a = np.zeros((len(lines), n_seg), dtype=np.complex128)
+        b = np.zeros((len(lines), n_seg), dtype=np.complex128)
+        for m, line in enumerate(lines):
+            if len(line.points) < 2:
+                raise ValueError("a polyline obstacle needs at least two points")
+            pts = np.array([point(q) for q in line.points], dtype=np.complex128)
+            pad = n_seg - (pts.size - 1)
+            a[m] = np.concatenate([pts[:-1], np.repeat(pts[-2], pad)])
+            b[m] = np.concatenate([pts[1:], np.repeat(pts[-1], pad)])
+        self.seg_a = a
+        self.seg_ab = b - a
+        self._conj_ab_over_len2 = np.conj(self.seg_ab) / np.maximum(
+            np.abs(self.seg_ab) ** 2, 1e-300
+        )
+
+    def clearance(self, z: ComplexArray) -> tuple[FloatArray, ComplexArray]:
+        """Distance d_i^o (N, M) to each obstacle's closest point, and the unit n_i^o.
+
+        n_i^o points from the closest point to the robot (for a circle: radially
+        outward, also inside it). d is negative inside a circle. Circles come first,
+        then polylines, each in the order given.
+        """
+        parts_d: list[FloatArray] = []
+        parts_n: list[ComplexArray] = []
+        if self.radii.size:
+            rel = z[:, None] - self.centers
+            dc = np.abs(rel)
+            parts_n.append(rel / np.maximum(dc, 1e-12))
+            parts_d.append(dc - self.radii)
+        if self.seg_a.size:
+            d, relp = self._polyline_clearance(z)
+            parts_n.append(relp / np.maximum(d, 1e-12))
+            parts_d.append(d)
+        if len(parts_d) == 1:
+            return parts_d[0], parts_n[0]
+        return np.concatenate(parts_d, axis=1), np.concatenate(parts_n, axis=1)
+
+    def _polyline_clearance(self, z: ComplexArray) -> tuple[FloatArray, ComplexArray]:
+        ap = z[:, None, None] - self.seg_a
+        t = (ap * self._conj_ab_over_len2).real
+        np.clip(t, 0.0, 1.0, out=t)
+        rel = ap - t * self.seg_ab
+        dist = np.abs(rel)
+        if self.seg_a.shape[1] == 1:
+            return dist[:, :, 0], rel[:, :, 0]
+        best = np.argmin(dist, axis=2)
+        n, p = best.shape
+        flat = best + self.seg_a.shape[1] * np.arange(n * p).reshape(n, p)
+        return dist.reshape(-1)[flat], rel.reshape(-1)[flat]
