@@ -141,6 +141,7 @@ class Stub:
         self.sim_time = 0.0
         self.socket_errors = 0
         self.bad_datagrams = 0
+        self.last_error = ""
         self.datagrams_in = 0
         self.datagrams_out = 0
         self.messages_out = 0
@@ -258,7 +259,8 @@ class Stub:
                 "out": self.datagrams_out,
                 "messages_out": self.messages_out,
                 "dropped_by_fault": self.links.dropped,
-                "malformed": self.bad_datagrams,
+                "handler_errors": self.bad_datagrams,
+                "last_error": self.last_error,
             },
         }
 
@@ -424,7 +426,8 @@ class Stub:
                 actions = v.handle(inc.msg, (inc.src_sys, inc.src_comp), self.sim_time, self.kin(i))
                 if actions:
                     self._apply(i, actions)
-        except Exception:  # a hostile datagram must never take the stub down
+        except Exception as exc:  # a hostile datagram must never take the stub down
             self.bad_datagrams += 1
+            self.last_error = f"{type(exc).__name__}: {exc}"
             return
         self._sync(i, v)

@@ -61,6 +61,11 @@ TAKEOFF_ALT_RADIUS = 0.8  # NAV_MC_ALT_RAD: takeoff is done this close to the al
 RTL_ARRIVE_RADIUS = 1.0
 
 
+def _int(value: float, default: int = -1) -> int:
+    """A command parameter as an int; NaN (MAVSDK's "unset") and garbage give ``default``."""
+    return round(value) if math.isfinite(value) and abs(value) < 2**31 else default
+
+
 @dataclass(frozen=True)
 class Kin:
     """Snapshot of the point mass, local NED."""
@@ -461,7 +466,7 @@ class Vehicle:
         if cmd == CMD_ARM_DISARM:
             result = self._cmd_arm(p[0], p[1], now, out)
         elif cmd == CMD_DO_SET_MODE:
-            result = self._do_set_mode(int(p[0]), int(p[1]), int(p[2]), now, out)
+            result = self._do_set_mode(_int(p[0]), _int(p[1]), _int(p[2]), now, out)
         elif cmd == CMD_NAV_TAKEOFF:
             result = self._cmd_takeoff(p7, now, out)
         elif cmd == CMD_NAV_LAND:
@@ -469,7 +474,7 @@ class Vehicle:
         elif cmd == CMD_NAV_RTL:
             result = self._switch(Mode.RTL, now, out, "Returning to launch")
         elif cmd == CMD_SET_MESSAGE_INTERVAL:
-            result = self._cmd_interval(int(p[0]), p[1], out)
+            result = self._cmd_interval(_int(p[0]), p[1], out)
         elif cmd in (
             CMD_REQUEST_MESSAGE,
             CMD_GET_HOME_POSITION,
@@ -478,7 +483,7 @@ class Vehicle:
             msgid = {
                 CMD_GET_HOME_POSITION: MSG_HOME_POSITION,
                 CMD_REQUEST_AUTOPILOT_CAPABILITIES: MSG_AUTOPILOT_VERSION,
-            }.get(cmd, int(p[0]))
+            }.get(cmd, _int(p[0]))
             if msgid in self.cfg.requestable:
                 result = RESULT_ACCEPTED
                 out.append(SendNow(msgid))
@@ -489,7 +494,7 @@ class Vehicle:
         return [self._ack(cmd, result, src), *out]
 
     def _cmd_arm(self, p1: float, p2: float, now: float, out: list[Action]) -> int:
-        forced = round(p2) == FORCE_MAGIC
+        forced = _int(p2) == FORCE_MAGIC
         if p1 >= 0.5:
             if self.armed:
                 return RESULT_ACCEPTED
@@ -543,7 +548,7 @@ class Vehicle:
         return self._switch(Mode.TAKEOFF, now, out, None)
 
     def _cmd_interval(self, msgid: int, interval_us: float, out: list[Action]) -> int:
-        if msgid not in self.cfg.streamable:
+        if msgid not in self.cfg.streamable or not math.isfinite(interval_us):
             return RESULT_UNSUPPORTED
         if interval_us == 0:
             out.append(SetInterval(msgid, None))
