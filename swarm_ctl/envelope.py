@@ -581,7 +581,7 @@ class InterventionMonitor:
 
     At 20 Hz a vehicle sliding along the fence would otherwise write 20 lines a second.
     Instead a geofence/altitude/separation *episode* (same kind, same vehicle or pair)
-    logs one ``start`` event with the first intervention's numbers and one ``end``
+    logs one ``state: start`` event with the first intervention's numbers and one ``end``
     event with its duration and number of periods; it ends only after ``quiet``
     seconds without that intervention, so flicker at a limit does not log each blink.
     Routine speed/acceleration clipping is summed per vehicle and logged as one
@@ -609,7 +609,7 @@ class InterventionMonitor:
             episode = self._episodes.get(key)
             if episode is None:
                 self._episodes[key] = _Episode(t, t, 1)
-                events.append({"phase": "start", **iv.fields(self._ids)})
+                events.append({"state": "start", **iv.fields(self._ids)})
             else:
                 episode.last, episode.count = t, episode.count + 1
         events += self._ended(t, lambda ep: t - ep.last >= self._quiet)
@@ -629,7 +629,7 @@ class InterventionMonitor:
         for key, ep in list(self._episodes.items()):
             if done(ep):
                 kind, vehicle, other = key
-                event: dict[str, Any] = {"phase": "end", "vehicle": self._ids[vehicle]}
+                event: dict[str, Any] = {"state": "end", "vehicle": self._ids[vehicle]}
                 event["what"] = kind
                 if other is not None:
                     event["other"] = self._ids[other]
@@ -654,7 +654,7 @@ class InterventionMonitor:
             if len(hit):
                 events.append(
                     {
-                        "phase": "summary",
+                        "state": "summary",
                         "what": kind,
                         "since": self._summary_start,
                         "vehicles": {str(self._ids[k]): int(counts[k]) for k in hit},

@@ -402,7 +402,7 @@ def test_monitor_logs_episodes_not_periods() -> None:
         t += DT
     events += mon.close(t)
     fence = [e for e in events if e["what"] == "geofence"]
-    assert [e["phase"] for e in fence] == ["start", "end"]
+    assert [e["state"] for e in fence] == ["start", "end"]
     assert fence[0]["vehicle"] == 11 and fence[1]["count"] == 40
     assert fence[1]["duration"] == pytest.approx(39 * DT)
     speed = [e for e in events if e["what"] == "speed"]

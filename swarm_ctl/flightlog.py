@@ -1,0 +1,263 @@
+"""The flight log: everything needed to understand a flight afterwards, written as it flies.
+
+One directory per flight::
+
+    flight.tlog       every MAVLink packet in and out (pymavlink / mavlogdump / QGC read it)
+    events.jsonl      one JSON object per line: phases, drops, refusals, envelope, ...
+    trajectory.csv    t,id,x,y,vx,vy,leader (the columns of ``swarm-ctl simulate``)
+    mission.yaml      a byte copy of the mission file flown
+
+The log is written *incrementally* so that a controller killed with SIGKILL (or a
+crash, or a power cut of the laptop in the field) leaves a readable log up to its
+last flush: nothing is kept for a final write. Packets are the volume (thousands a
+second), so :meth:`FlightLog.mavlink` only appends to an in-memory buffer and the
+buffer goes to the OS in one ``write`` per flush — at least every ``flush_interval``
+(0.5 s) of wall time, from the flight loop's periodic :meth:`FlightLog.flush` and,
+as a backstop if that task is starved, from :meth:`FlightLog.mavlink` itself. Events
+are rare and precious, so each one is written through at once. Writes go straight
+to unbuffered file descriptors: once ``write`` returns, a killed process loses
+nothing (the OS holds the data); ``fsync`` (power loss) is only done on close.
+
+A tlog has no header: each record is the 8-byte big-endian count of microseconds
+since the Unix epoch followed by the raw packet, which is what pymavlink's
+``mavutil.mavlink_connection("x.tlog")`` reads (``msg._timestamp`` in seconds).
+
+Write errors (disk full) propagate: the flight loop decides whether a flight without
+a log continues. Existing logs are never overwritten: a directory that already holds
+a ``flight.tlog`` is refused.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import struct
+import time
+from collections.abc import Callable, Sequence
+from datetime import UTC, datetime
+from pathlib import Path
+from types import TracebackType
+from typing import Any, BinaryIO, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+TLOG = "flight.tlog"
+EVENTS = "events.jsonl"
+TRAJECTORY = "trajectory.csv"
+MISSION = "mission.yaml"
+
+#: The event kinds the flight writes; others are accepted (a log must never refuse a
+#: line mid-flight), this is for type checking call sites and for readers.
+EventKind = Literal[
+    "phase",
+    "leader_change",
+    "drop",
+    "refusal",
+    "envelope",
+    "abort",
+    "error",
+    "info",
+    "formation",
+]
+RESERVED_FIELDS = frozenset({"t", "wall", "kind"})
+
+TRAJECTORY_HEADER = "t,id,x,y,vx,vy,leader\n"
+
+_TIMESTAMP = struct.Struct(">Q")
+_MAX_BUFFER = 1 << 20  # flush early past 1 MiB of packets, whatever the clock says
+
+
+def _open_new(path: Path) -> BinaryIO:
+    """Unbuffered, exclusive-create: a write reaches the OS at once, nothing is clobbered."""
+    return open(path, "xb", buffering=0)
+
+
+class TrajectoryWriter:
+    """Incremental ``trajectory.csv`` writer (``t,id,x,y,vx,vy,leader``).
+
+    ``leader`` is 1 on the row of the vehicle leading at that instant and 0 elsewhere.
+    Rows are formatted at once and buffered until :meth:`flush`. Kept separate so it can
+    be swapped for the simulator's writer when that one exists.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self._file = _open_new(path)
+        self._pending: list[str] = [TRAJECTORY_HEADER]
+
+    def write(
+        self,
+        t: float,
+        ids: Sequence[int],
+        pos: FloatArray,
+        vel: FloatArray,
+        leader_id: int | None,
+    ) -> None:
+        """Buffer one row per vehicle at time ``t`` (seconds since the start)."""
+        pos, vel = np.asarray(pos, dtype=float), np.asarray(vel, dtype=float)
+        ts = f"{t:.3f}"
+        self._pending.extend(
+            f"{ts},{vid},{x:.3f},{y:.3f},{vx:.3f},{vy:.3f},{int(vid == leader_id)}\n"
+            for vid, (x, y), (vx, vy) in zip(ids, pos.tolist(), vel.tolist(), strict=True)
+        )
+
+    def flush(self) -> None:
+        if self._pending:
+            self._file.write("".join(self._pending).encode())
+            self._pending.clear()
+
+    def close(self) -> None:
+        self.flush()
+        _close(self._file)
+
+
+def _close(f: BinaryIO) -> None:
+    if not f.closed:
+        os.fsync(f.fileno())
+        f.close()
+
+
+def _jsonable(value: Any) -> Any:
+    """Plain JSON: numpy scalars/arrays to Python, non-finite floats to null.
+
+    ``json`` would write ``NaN``, which is not JSON and breaks strict readers (jq).
+    """
+    if isinstance(value, np.generic | np.ndarray):
+        value = value.tolist()
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple | set | frozenset):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, str | int | bool) or value is None:
+        return value
+    return str(value)  # enums, paths, exceptions: readable beats a crash
+
+
+def new_log_dir(root: str | Path, name: str, now: datetime | None = None) -> Path:
+    """``root/<name>-YYYYmmdd-HHMMSS`` (a ``-2``, ``-3`` suffix if taken), not created."""
+    stamp = (now or datetime.now()).strftime("%Y%m%d-%H%M%S")
+    base = Path(root) / f"{name}-{stamp}"
+    path, k = base, 1
+    while path.exists():
+        k += 1
+        path = base.with_name(f"{base.name}-{k}")
+    return path
+
+
+class FlightLog:
+    """The flight log of one flight in ``directory`` (see the module docstring).
+
+    ``clock`` gives wall time in seconds since the epoch (tlog stamps, ``wall``),
+    ``monotonic`` paces the flushes; both are injectable so tests need no sleeps.
+    """
+
+    def __init__(
+        self,
+        directory: str | Path,
+        mission_file: str | Path | None = None,
+        *,
+        flush_interval: float = 0.5,
+        clock: Callable[[], float] = time.time,
+        monotonic: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.directory = Path(directory)
+        self.directory.mkdir(parents=True, exist_ok=True)
+        if (self.directory / TLOG).exists():
+            raise FileExistsError(
+                f"{self.directory} already holds a flight log ({TLOG}); "
+                "choose another log directory"
+            )
+        self.flush_interval = flush_interval
+        self._clock = clock
+        self._monotonic = monotonic
+        if mission_file is not None:
+            shutil.copyfile(mission_file, self.directory / MISSION)
+        self._tlog = _open_new(self.directory / TLOG)
+        self._events = _open_new(self.directory / EVENTS)
+        self._trajectory = TrajectoryWriter(self.directory / TRAJECTORY)
+        self._packets = bytearray()
+        self._last_flush = monotonic()
+        self.packets = 0  # counted, for the end-of-flight summary
+        self.closed = False
+
+    # -- writing ------------------------------------------------------------------------
+
+    def mavlink(self, raw: bytes, t_us: int | None = None) -> None:
+        """Record one raw MAVLink packet (in or out), stamped ``t_us`` or now.
+
+        Cheap by design: two appends to a bytearray; the disk write happens in
+        :meth:`flush` (or here, if the periodic flush is overdue).
+        """
+        if t_us is None:
+            t_us = int(self._clock() * 1e6)
+        self._packets += _TIMESTAMP.pack(t_us)
+        self._packets += raw
+        self.packets += 1
+        if len(self._packets) >= _MAX_BUFFER or self._due():
+            self.flush()
+
+    def event(self, kind: EventKind | str, t: float, **fields: Any) -> None:
+        """Write one event line now: ``{"t", "wall", "kind", **fields}``.
+
+        ``t`` is vehicle time in seconds; ``wall`` the UTC wall clock (ISO 8601).
+        """
+        clash = RESERVED_FIELDS & fields.keys()
+        if clash:
+            raise ValueError(f"event fields {sorted(clash)} are reserved")
+        wall = datetime.fromtimestamp(self._clock(), UTC).isoformat(timespec="milliseconds")
+        record = {"t": t, "wall": wall, "kind": kind, **fields}
+        line = json.dumps(_jsonable(record), ensure_ascii=False, separators=(",", ":"))
+        self._events.write(line.encode() + b"\n")
+
+    def states(
+        self,
+        t: float,
+        ids: Sequence[int],
+        pos: FloatArray,
+        vel: FloatArray,
+        leader_id: int | None,
+    ) -> None:
+        """Record the swarm's horizontal state at ``t`` (rows go out with the next flush)."""
+        self._trajectory.write(t, ids, pos, vel, leader_id)
+        if self._due():
+            self.flush()
+
+    # -- flushing -----------------------------------------------------------------------
+
+    def _due(self) -> bool:
+        return self._monotonic() - self._last_flush >= self.flush_interval
+
+    def flush(self) -> None:
+        """Hand every buffered packet and row to the OS (one write per file)."""
+        if self._packets:
+            self._tlog.write(bytes(self._packets))
+            self._packets.clear()
+        self._trajectory.flush()
+        self._last_flush = self._monotonic()
+
+    def close(self) -> None:
+        """Flush, fsync and close every file; safe to call twice."""
+        if self.closed:
+            return
+        self.flush()
+        self._trajectory.close()
+        _close(self._tlog)
+        _close(self._events)
+        self.closed = True
+
+    def __enter__(self) -> FlightLog:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
