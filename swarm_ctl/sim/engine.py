@@ -119,7 +119,7 @@ def simulate(
     drop_at = np.full(n, np.inf)
     for row, when in (drops or {}).items():
         drop_at[row] = when
-    steps = int(math.floor(duration / dt + 1e-9))
+    steps = math.floor(duration / dt + 1e-9)
     rec = _Recorder(every=max(1, round(output_interval / dt)))
     decay = math.exp(-dt / lag) if lag > 0 else 0.0
     events: list[Event] = []
