@@ -35,7 +35,9 @@ Order of the stages, and why:
    inside its closest fence point, at the speed from which it could stop there,
    through the speed and acceleration limits.
 5. **Climb rate** ``|vz| ≤ max_climb`` and the **altitude band** with the same
-   stopping rule, braking at ``vert_accel``; outside the band the vehicle is sent back.
+   stopping rule, braking at ``vert_accel``; outside the band the vehicle is sent back
+   (toward ``return_margin`` inside the band, at least at the speed from which it
+   could stop there; a faster inward command is kept).
 
 Reporting: geofence, altitude and separation interventions are returned one per
 vehicle (per pair for separation) as :class:`Intervention` values; they are rare and
@@ -513,23 +515,25 @@ def _altitude(
     """Climb-rate limit and altitude band on ``vz`` (up positive).
 
     Returns the new ``vz`` and, per vehicle, the band edge that constrained it (NaN
-    where the band did not change the command).
+    where the band did not change the command: a vehicle still below ``min_alt`` right
+    after take-off that is already climbing is not an intervention).
     """
     vz = np.clip(vz, -env.max_climb, env.max_climb)
     up_room = braking_speed(env.max_alt - alt, env.vert_accel, dt)
     down_room = braking_speed(alt - env.min_alt, env.vert_accel, dt)
     limited = np.clip(vz, -down_room, up_room)
-    edge = np.where(limited < vz, env.max_alt, np.where(limited > vz, env.min_alt, np.nan))
     mid = 0.5 * (env.min_alt + env.max_alt)
     above, below = alt > env.max_alt, alt < env.min_alt
-    aim_up = np.minimum(env.max_alt - env.return_margin, mid)
-    aim_down = np.maximum(env.min_alt + env.return_margin, mid)
+    aim_up = np.maximum(env.max_alt - env.return_margin, mid)
+    aim_down = np.minimum(env.min_alt + env.return_margin, mid)
     back_speed = np.minimum(
         env.max_climb,
         np.sqrt(2.0 * env.vert_accel * np.where(above, alt - aim_up, aim_down - alt).clip(0)),
     )
-    limited = np.where(above, -back_speed, np.where(below, back_speed, limited))
-    edge = np.where(above, env.max_alt, np.where(below, env.min_alt, edge))
+    # outside the band: back in at least at back_speed (a faster inward command is kept)
+    limited = np.where(above, np.minimum(limited, -back_speed), limited)
+    limited = np.where(below, np.maximum(limited, back_speed), limited)
+    edge = np.where(limited < vz, env.max_alt, np.where(limited > vz, env.min_alt, np.nan))
     return limited, edge
 
 

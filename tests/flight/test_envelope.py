@@ -296,6 +296,14 @@ def test_altitude_band_floor_and_return_from_outside() -> None:
     assert kinds(r) == ["altitude"] * 3
 
 
+def test_below_floor_and_already_climbing_is_not_an_intervention() -> None:
+    # just after take-off, a hair below min_alt = 0, climbing at max_climb: unchanged
+    r = run(make_env(), [[10, 10], [20, 20]], [[0, 0]] * 2, alt=[-0.01, -0.5], vz_cmd=[2.0, 0.1])
+    # second one climbs too slowly: raised to the return speed √(2·3·1.5) → max_climb 2
+    np.testing.assert_allclose(r.vz, [2.0, 2.0])
+    assert [(iv.kind, iv.vehicle) for iv in r.interventions] == [("altitude", 1)]
+
+
 # -- separation ------------------------------------------------------------------------------
 
 
