@@ -287,7 +287,7 @@ def apply(
     v_req, vz_req = _f2(v_cmd), _f1(vz_cmd)
     v_prev, vz_prev = _f2(v_prev), _f1(vz_prev)
     v, vz, separation = _separation(env, pos, alt, v_req.copy(), vz_req.copy())
-    climb_clipped = np.abs(vz) > env.max_climb
+    climb_clipped = np.abs(vz) > env.max_climb + _CLIP_REPORT
     climb_excess = np.where(climb_clipped, np.abs(vz) - env.max_climb, 0.0)
     outside = np.zeros(len(pos), dtype=bool)
     if env.polygon is not None:
@@ -394,19 +394,24 @@ def _separation(
 # -- speed and acceleration -------------------------------------------------------------
 
 
+#: Clipping by less than this [m/s] is float noise (the law saturates at the same
+#: limit), not worth counting in the routine-clipping summary.
+_CLIP_REPORT = 1e-6
+
+
 def _limit_speed(v: FloatArray, max_speed: float) -> tuple[FloatArray, BoolArray, FloatArray]:
     speed = np.hypot(v[:, 0], v[:, 1])
-    clipped = speed > max_speed
-    scale = np.where(clipped, max_speed / np.where(clipped, speed, 1.0), 1.0)
-    return v * scale[:, None], clipped, np.where(clipped, speed - max_speed, 0.0)
+    over = speed > max_speed
+    scale = np.where(over, max_speed / np.where(over, speed, 1.0), 1.0)
+    excess = np.where(over, speed - max_speed, 0.0)
+    return v * scale[:, None], excess > _CLIP_REPORT, excess
 
 
 def _limit_accel(
     v: FloatArray, v_prev: FloatArray, max_accel: float, dt: float
 ) -> tuple[FloatArray, BoolArray, FloatArray]:
-    dv, excess_mask, _ = _limit_speed(v - v_prev, max_accel * dt)
-    asked = np.hypot(*(v - v_prev).T) / dt
-    return v_prev + dv, excess_mask, np.where(excess_mask, asked - max_accel, 0.0)
+    dv, clipped, dv_excess = _limit_speed(v - v_prev, max_accel * dt)
+    return v_prev + dv, clipped, dv_excess / dt
 
 
 # -- geofence -----------------------------------------------------------------------------

@@ -4,7 +4,7 @@ One directory per flight::
 
     flight.tlog       every MAVLink packet in and out (pymavlink / mavlogdump / QGC read it)
     events.jsonl      one JSON object per line: phases, drops, refusals, envelope, ...
-    trajectory.csv    t,id,x,y,vx,vy,leader (the columns of ``swarm-ctl simulate``)
+    trajectory.csv    t,id,x,y,vx,vy,leader (``swarm_ctl.trajectory``, as ``simulate``)
     mission.yaml      a byte copy of the mission file flown
 
 The log is written *incrementally* so that a controller killed with SIGKILL (or a
@@ -21,6 +21,11 @@ nothing (the OS holds the data); ``fsync`` (power loss) is only done on close.
 A tlog has no header: each record is the 8-byte big-endian count of microseconds
 since the Unix epoch followed by the raw packet, which is what pymavlink's
 ``mavutil.mavlink_connection("x.tlog")`` reads (``msg._timestamp`` in seconds).
+
+The trajectory is written by :class:`swarm_ctl.trajectory.TrajectoryWriter`, the
+simulator's writer, so both produce the same file; it writes each sample through
+(a few rows ten times a second), and is created at the first sample because it
+needs the vehicle ids (a flight that ends before any sample gets a header-only file).
 
 Write errors (disk full) propagate: the flight loop decides whether a flight without
 a log continues. Existing logs are never overwritten: a directory that already holds
@@ -44,6 +49,8 @@ from typing import Any, BinaryIO, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from swarm_ctl.trajectory import TrajectoryWriter
+
 FloatArray = NDArray[np.float64]
 
 TLOG = "flight.tlog"
@@ -66,8 +73,6 @@ EventKind = Literal[
 ]
 RESERVED_FIELDS = frozenset({"t", "wall", "kind"})
 
-TRAJECTORY_HEADER = "t,id,x,y,vx,vy,leader\n"
-
 _TIMESTAMP = struct.Struct(">Q")
 _MAX_BUFFER = 1 << 20  # flush early past 1 MiB of packets, whatever the clock says
 
@@ -75,44 +80,6 @@ _MAX_BUFFER = 1 << 20  # flush early past 1 MiB of packets, whatever the clock s
 def _open_new(path: Path) -> BinaryIO:
     """Unbuffered, exclusive-create: a write reaches the OS at once, nothing is clobbered."""
     return open(path, "xb", buffering=0)
-
-
-class TrajectoryWriter:
-    """Incremental ``trajectory.csv`` writer (``t,id,x,y,vx,vy,leader``).
-
-    ``leader`` is 1 on the row of the vehicle leading at that instant and 0 elsewhere.
-    Rows are formatted at once and buffered until :meth:`flush`. Kept separate so it can
-    be swapped for the simulator's writer when that one exists.
-    """
-
-    def __init__(self, path: Path) -> None:
-        self._file = _open_new(path)
-        self._pending: list[str] = [TRAJECTORY_HEADER]
-
-    def write(
-        self,
-        t: float,
-        ids: Sequence[int],
-        pos: FloatArray,
-        vel: FloatArray,
-        leader_id: int | None,
-    ) -> None:
-        """Buffer one row per vehicle at time ``t`` (seconds since the start)."""
-        pos, vel = np.asarray(pos, dtype=float), np.asarray(vel, dtype=float)
-        ts = f"{t:.3f}"
-        self._pending.extend(
-            f"{ts},{vid},{x:.3f},{y:.3f},{vx:.3f},{vy:.3f},{int(vid == leader_id)}\n"
-            for vid, (x, y), (vx, vy) in zip(ids, pos.tolist(), vel.tolist(), strict=True)
-        )
-
-    def flush(self) -> None:
-        if self._pending:
-            self._file.write("".join(self._pending).encode())
-            self._pending.clear()
-
-    def close(self) -> None:
-        self.flush()
-        _close(self._file)
 
 
 def _close(f: BinaryIO) -> None:
@@ -180,7 +147,8 @@ class FlightLog:
             shutil.copyfile(mission_file, self.directory / MISSION)
         self._tlog = _open_new(self.directory / TLOG)
         self._events = _open_new(self.directory / EVENTS)
-        self._trajectory = TrajectoryWriter(self.directory / TRAJECTORY)
+        self._trajectory: TrajectoryWriter | None = None
+        self._ids: list[int] = []
         self._packets = bytearray()
         self._last_flush = monotonic()
         self.packets = 0  # counted, for the end-of-flight summary
@@ -223,8 +191,19 @@ class FlightLog:
         vel: FloatArray,
         leader_id: int | None,
     ) -> None:
-        """Record the swarm's horizontal state at ``t`` (rows go out with the next flush)."""
-        self._trajectory.write(t, ids, pos, vel, leader_id)
+        """Record the swarm's horizontal state at ``t`` (seconds since the start).
+
+        ``ids`` must be the same vehicles in the same order at every call (the CSV is
+        one row per vehicle per sample, in that order).
+        """
+        ids = [int(i) for i in ids]
+        if self._trajectory is None:
+            self._trajectory = TrajectoryWriter(self.directory / TRAJECTORY, ids)
+            self._ids = ids
+        elif ids != self._ids:
+            raise ValueError(f"trajectory ids changed from {self._ids} to {ids}")
+        row = ids.index(leader_id) if leader_id in ids else -1
+        self._trajectory.write(t, np.asarray(pos, dtype=float), np.asarray(vel, dtype=float), row)
         if self._due():
             self.flush()
 
@@ -234,11 +213,10 @@ class FlightLog:
         return self._monotonic() - self._last_flush >= self.flush_interval
 
     def flush(self) -> None:
-        """Hand every buffered packet and row to the OS (one write per file)."""
+        """Hand every buffered packet to the OS in one write."""
         if self._packets:
             self._tlog.write(bytes(self._packets))
             self._packets.clear()
-        self._trajectory.flush()
         self._last_flush = self._monotonic()
 
     def close(self) -> None:
@@ -246,6 +224,8 @@ class FlightLog:
         if self.closed:
             return
         self.flush()
+        if self._trajectory is None:  # no sample at all: still a readable, empty CSV
+            self._trajectory = TrajectoryWriter(self.directory / TRAJECTORY, [])
         self._trajectory.close()
         _close(self._tlog)
         _close(self._events)

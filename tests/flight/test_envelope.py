@@ -175,6 +175,12 @@ def test_speed_then_accel_stays_inside_speed_disc() -> None:
     np.testing.assert_allclose(r.v, [[10 - h, h]])
 
 
+def test_float_noise_clipping_is_not_counted() -> None:
+    # the law saturates at the same limit: 10 + 1e-12 is clipped but not reported
+    r = run(make_env(), [[50, 50]], [[10 + 1e-12, 0]], v_prev=[[10, 0]])
+    assert r.v[0, 0] == 10.0 and r.speed_clipped.tolist() == [False]
+
+
 def test_climb_rate_limit() -> None:
     r = run(make_env(), [[50, 50], [60, 60]], [[0, 0], [0, 0]], vz_cmd=[5.0, -4.0])
     np.testing.assert_allclose(r.vz, [2.0, -2.0])

@@ -26,6 +26,7 @@ from swarm_ctl.flightlog import (
     FlightLog,
     new_log_dir,
 )
+from swarm_ctl.trajectory import read_trajectory
 
 T0 = 1_700_000_000.0  # a fixed wall clock, seconds since the epoch
 
@@ -143,8 +144,9 @@ def test_never_closed_log_reads_up_to_last_flush(tmp_path: Path) -> None:
     assert len(got) == 5 and got[-1][1] == pytest.approx(5.0)
     assert json.loads((tmp_path / EVENTS).read_text())["phase"] == "climb"
     rows = list(csv.DictReader((tmp_path / TRAJECTORY).open()))
-    assert rows == [{"t": "1.000", "id": "2", "x": "1.000", "y": "2.000", "vx": "0.500",
-                     "vy": "0.000", "leader": "1"}]  # fmt: skip
+    assert [{k: float(v) for k, v in r.items()} for r in rows] == [
+        {"t": 1.0, "id": 2, "x": 1.0, "y": 2.0, "vx": 0.5, "vy": 0.0, "leader": 1}
+    ]
 
 
 KILLED_CHILD = textwrap.dedent(
@@ -227,19 +229,28 @@ def test_reserved_event_fields_are_refused(tmp_path: Path) -> None:
 
 
 def test_trajectory_csv_columns_and_leader_flag(tmp_path: Path) -> None:
+    pos = np.array([[0.0, 1.0], [10.123456, -5.0], [3.0, 3.0]])
+    vel = np.array([[1.0, 0.0], [0.0, -1.0], [0.25, 0.25]])
     with FlightLog(tmp_path) as log:
-        pos = np.array([[0.0, 1.0], [10.123456, -5.0], [3.0, 3.0]])
-        vel = np.array([[1.0, 0.0], [0.0, -1.0], [0.25, 0.25]])
         log.states(0.1, [4, 5, 6], pos, vel, leader_id=5)
         log.states(0.2, [4, 5, 6], pos + 1, vel, leader_id=None)
+        with pytest.raises(ValueError, match="ids changed"):
+            log.states(0.3, [4, 6], pos[:2], vel[:2], leader_id=4)
     text = (tmp_path / TRAJECTORY).read_text()
-    assert text.splitlines()[0] == "t,id,x,y,vx,vy,leader"
+    assert text.splitlines()[0] == "t,id,x,y,vx,vy,leader"  # the simulate columns
     rows = list(csv.DictReader(text.splitlines()))
-    assert len(rows) == 6
     assert [r["leader"] for r in rows] == ["0", "1", "0", "0", "0", "0"]
-    assert rows[1] == {"t": "0.100", "id": "5", "x": "10.123", "y": "-5.000", "vx": "0.000",
-                       "vy": "-1.000", "leader": "1"}  # fmt: skip
-    assert float(rows[3]["x"]) == 1.0 and rows[3]["t"] == "0.200"
+    traj = read_trajectory(tmp_path / TRAJECTORY)  # the core's reader takes it back
+    np.testing.assert_allclose(traj.t, [0.1, 0.2])
+    assert traj.ids.tolist() == [4, 5, 6] and traj.leader.tolist() == [1, -1]
+    np.testing.assert_allclose(traj.pos[0], pos, atol=1e-4)
+    np.testing.assert_allclose(traj.pos[1], pos + 1, atol=1e-4)
+    np.testing.assert_allclose(traj.vel[1], vel, atol=1e-4)
+
+
+def test_flight_without_samples_gets_header_only_trajectory(tmp_path: Path) -> None:
+    FlightLog(tmp_path).close()
+    assert (tmp_path / TRAJECTORY).read_text() == "t,id,x,y,vx,vy,leader\n"
 
 
 def test_mission_is_copied_and_directory_created(tmp_path: Path, mission_file: Path) -> None:
