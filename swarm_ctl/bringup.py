@@ -66,6 +66,26 @@ def check_identities(swarm: Swarm) -> list[str]:
     return problems
 
 
+async def request_rates(swarm: Swarm, i: int, rates: dict[str, float]) -> None:
+    """SET_MESSAGE_INTERVAL for each stream (0 Hz → -1 µs: off); raise on refusal."""
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    for name, hz in rates.items():
+        msgid = getattr(mavlink2, f"MAVLINK_MSG_ID_{name}")
+        interval = 1e6 / hz if hz > 0 else -1.0
+        try:
+            await cmd.command_long(
+                swarm.conns[i],
+                swarm.fleet,
+                swarm.acks,
+                swarm.clock,
+                cmd.MAV_CMD_SET_MESSAGE_INTERVAL,
+                (float(msgid), interval),
+            )
+        except cmd.CommandError as exc:
+            raise BringUpError(swarm.ids[i], f"cannot set {name} to {hz:g} Hz: {exc}") from None
+
+
 async def healthy(swarm: Swarm, i: int, timeout: float) -> None:
     """Wait until the vehicle is armable (sensors, pre-arm bit) and placed in the frame."""
     fleet, vid = swarm.fleet, swarm.ids[i]

@@ -16,17 +16,23 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from swarm_ctl import bringup, envelope, supervisor
 from swarm_ctl import commands as cmd
 from swarm_ctl.clock import Ticker
-from swarm_ctl.control import Controller, ControllerMemory, LeaderChanged, velocity_setpoint
+from swarm_ctl.control import (
+    Controller,
+    ControllerMemory,
+    Event,
+    LeaderChanged,
+    velocity_setpoint,
+)
 from swarm_ctl.control.law import FORMATION_TOLERANCE, FormationLost, FormationReached
 from swarm_ctl.fleet import BoolArray, FloatArray
 from swarm_ctl.mission import Mission
@@ -69,15 +75,17 @@ class FlightResult:
     formation_reached_at: float | None = None
     drops: list[supervisor.Drop] = field(default_factory=list)
     leader_changes: list[dict[str, Any]] = field(default_factory=list)
+    core_events: list[Event] = field(default_factory=list)  # as the control core gave them
+    late_ticks: int = 0  # control ticks that fell a whole period behind
     t_end: float = 0.0
 
 
-class FlightLogLike:
+class FlightLogLike(Protocol):
     """What the flight needs of a log (see :mod:`swarm_ctl.flightlog`)."""
 
     def event(self, kind: str, t: float, **fields: Any) -> None: ...
     def states(
-        self, t: float, ids: list[int], pos: FloatArray, vel: FloatArray, leader: int | None
+        self, t: float, ids: Sequence[int], pos: FloatArray, vel: FloatArray, leader_id: int | None
     ) -> None: ...
     def flush(self) -> None: ...
 
@@ -104,6 +112,7 @@ class Flight:
         self.ctrl = Controller(self.params)
         self.memory: ControllerMemory = self.ctrl.initial_memory()
         self.env = envelope.Envelope.from_mission(mission)
+        self.env_monitor = envelope.InterventionMonitor(swarm.ids)
         n = self.fleet.n
         self.active = np.zeros(n, bool)  # in the formation
         self.flying = np.zeros(n, bool)  # armed by us and not yet handed off
@@ -119,7 +128,6 @@ class Flight:
         self.message = ""
         self.t_start = 0.0
         self._last_states = -math.inf
-        self.late_ticks = 0
 
     # -- the sequence ---------------------------------------------------------------------
 
@@ -189,6 +197,7 @@ class Flight:
 
         async def ready(i: int) -> None:
             await bringup.connect(self.swarm, i, timeout)
+            await bringup.request_rates(self.swarm, i, self.m.flight.telemetry_rates)
             await bringup.healthy(self.swarm, i, timeout)
 
         failures = await self._gather_rows(rows, ready)
@@ -253,7 +262,7 @@ class Flight:
                     return
             if t - self.t_start > self.m.flight.timeout:
                 raise Abort(f"flight timeout after {self.m.flight.timeout:g} s")
-            self.late_ticks = ticker.late
+            self.result.late_ticks = ticker.late
 
     def _supervise(self, t: float) -> None:
         drops = supervisor.check(self.fleet, self.active, t, self.m.flight.link_timeout)
@@ -296,9 +305,7 @@ class Flight:
         if t - self._last_states >= self.m.simulation.output_interval:
             self._last_states = t
             leader_id = self.swarm.ids[res.leader] if res.leader >= 0 else None
-            self.log.states(
-                t - self.t_start, self.swarm.ids, self.fleet.pos, self.fleet.vel, leader_id
-            )
+            self.log.states(t, self.swarm.ids, self.fleet.pos, self.fleet.vel, leader_id)
 
     def _send(self, v: FloatArray, vz: FloatArray, dt: float) -> None:
         out = envelope.apply(
@@ -307,21 +314,23 @@ class Flight:
         self.v_cmd = np.where(self.active[:, None], out.v, 0.0)
         self.vz_cmd = np.where(self.active, out.vz, 0.0)
         self.swarm.publish(self.v_cmd, self.vz_cmd, self.active)
-        for iv in out.interventions:
-            self.log.event("envelope", self.clock.now(), **_fields(iv, self.swarm.ids))
-
-    def _core_event(self, ev: object) -> None:
         t = self.clock.now()
+        for fields in self.env_monitor.update(t, out):
+            self.log.event("envelope", t, **fields)
+
+    def _core_event(self, ev: Event) -> None:
+        t = self.clock.now()
+        self.result.core_events.append(ev)
         if isinstance(ev, LeaderChanged):
             old = self.swarm.ids[ev.old] if ev.old >= 0 else None
             new = self.swarm.ids[ev.new] if ev.new >= 0 else None
-            change = {"t": t - self.t_start, "old": old, "new": new, "reason": ev.reason}
+            change = {"t": t, "old": old, "new": new, "reason": ev.reason}
             self.result.leader_changes.append(change)
             self.message = f"leader {old} → {new} ({ev.reason})"
             self.log.event("leader_change", t, old=old, new=new, reason=ev.reason)
         elif isinstance(ev, FormationReached):
             if self.result.formation_reached_at is None:
-                self.result.formation_reached_at = t - self.t_start
+                self.result.formation_reached_at = t
             self.log.event("formation", t, state="reached")
         elif isinstance(ev, FormationLost):
             self.log.event("formation", t, state="lost")
@@ -344,6 +353,8 @@ class Flight:
     # -- the end ------------------------------------------------------------------------
 
     async def _finish(self, action: str) -> None:
+        for fields in self.env_monitor.close(self.clock.now()):
+            self.log.event("envelope", self.clock.now(), **fields)
         self._set_phase(Phase.LAND, action=action)
         await self._command_all(self.flying, action)
         await self._wait_landed(self.flying, 180.0)
@@ -441,7 +452,7 @@ class Flight:
         if self.leader >= 0:
             dist = float(np.hypot(*(pos[self.leader] - self.params.target)))
         return SwarmSnapshot(
-            t=now - self.t_start if self.t_start else now,
+            t=now,
             phase=str(self.phase),
             leader_id=self.swarm.ids[self.leader] if self.leader >= 0 else None,
             formation_error=self.formation_error,
@@ -450,16 +461,3 @@ class Flight:
             vehicles=views,
             message=self.message,
         )
-
-
-def _fields(iv: object, ids: list[int]) -> dict[str, Any]:
-    """An envelope intervention as JSON-able fields (vehicle rows → system ids)."""
-    out: dict[str, Any] = {}
-    for key, value in vars(iv).items():
-        if key in ("index", "other") and isinstance(value, int | np.integer):
-            out["vehicle" if key == "index" else "other_vehicle"] = ids[int(value)]
-        elif isinstance(value, np.generic):
-            out[key] = value.item()
-        else:
-            out[key] = value
-    return out

@@ -22,8 +22,12 @@ from swarm_ctl.embedded import EmbeddedStub, StubOptions
 from swarm_ctl.flight import Flight, FlightResult
 from swarm_ctl.flightlog import FlightLog
 from swarm_ctl.links import Link, default_link, parse_link
+from swarm_ctl.metrics import compute_metrics
 from swarm_ctl.mission import Mission
+from swarm_ctl.plots import plot_alpha, plot_trajectories
 from swarm_ctl.swarm import Swarm
+from swarm_ctl.terminal import TerminalView
+from swarm_ctl.trajectory import read_trajectory
 
 
 @dataclass
@@ -84,8 +88,6 @@ def _install_signals(stop: asyncio.Event) -> list[signal.Signals]:
 
 async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutcome:
     """Fly ``mission``; never raises for vehicle trouble (that is in the result)."""
-    from swarm_ctl.terminal import TerminalView
-
     stop = asyncio.Event()
     sigs = _install_signals(stop)
     ids = mission.vehicle_ids()
@@ -118,22 +120,35 @@ def _finish_log(
     """metrics.json and plots from the recorded trajectory, as ``simulate`` writes them."""
     log.flush()
     metrics: dict[str, Any] = {
+        "mission": mission.name,
         "ok": result.ok,
         "phase": str(result.phase),
         "reason": result.reason,
         "arrived": result.arrived,
-        "formation_reached_at": result.formation_reached_at,
-        "leader_changes": result.leader_changes,
         "drops": [{"vehicle": d.vehicle_id, "t": d.t, "reason": d.reason} for d in result.drops],
+        "late_ticks": result.late_ticks,
     }
     report = stub.report() if stub else None
     if report is not None:
         metrics["stub_collisions"] = report.get("collisions", [])
-    try:
-        from swarm_ctl.flight_metrics import trajectory_metrics
-
-        metrics.update(trajectory_metrics(log.directory, mission))
-    except Exception as exc:  # a short log (abort before take-off) has nothing to plot
-        metrics["metrics_error"] = str(exc)
-    (log.directory / "metrics.json").write_text(json.dumps(metrics, indent=2, default=str))
+    path = log.directory / "trajectory.csv"
+    if path.exists():
+        params = mission.control_params()
+        traj = read_trajectory(path)
+        metrics.update(compute_metrics(traj, params, mission.safety_radius, result.core_events))
+        plot_trajectories(
+            traj,
+            params,
+            log.directory / "trajectories.png",
+            events=result.core_events,
+            title=f"{mission.name} (flown)",
+        )
+        plot_alpha(
+            traj,
+            params,
+            log.directory / "alpha.png",
+            events=result.core_events,
+            title=f"{mission.name} (flown): α(t)",
+        )
+    (log.directory / "metrics.json").write_text(json.dumps(metrics, indent=2, default=str) + "\n")
     return metrics

@@ -238,6 +238,8 @@ class Flight(_Model):
     ``altitude`` (+ ``layer_step`` per vehicle rank, for stacked layers) is height above
     home; ``link_timeout`` is how long a silent vehicle stays in the formation;
     ``timeout`` bounds the whole flight (vehicle seconds) before the abort action.
+    ``telemetry_rates`` asks each vehicle for these stream rates (message name → Hz,
+    0 = off) with MAV_CMD_SET_MESSAGE_INTERVAL, as a swarm GCS must on a shared radio.
     """
 
     altitude: Positive = 10.0
@@ -252,7 +254,18 @@ class Flight(_Model):
     max_climb: Positive = 3.0
     connect_timeout: Positive = 30.0
     timeout: Positive = 600.0
+    telemetry_rates: dict[str, NonNegative] = {}
     geofence: Geofence = Geofence()
+
+    @field_validator("telemetry_rates")
+    @classmethod
+    def _known_messages(cls, rates: dict[str, float]) -> dict[str, float]:
+        from pymavlink.dialects.v20 import common as mavlink2
+
+        for name in rates:
+            if not hasattr(mavlink2, f"MAVLINK_MSG_ID_{name}"):
+                raise ValueError(f"{name!r} is not a MAVLink message name (e.g. ATTITUDE)")
+        return rates
 
 
 class Simulation(_Model):
