@@ -50,3 +50,11 @@ class LinkFaults:
         lost = self.rng.random() < self.plan.drop
         self.dropped += lost
         return lost
+
+    def drop_with(self, probability: float) -> bool:
+        """True if a datagram on a link with this extra loss probability is lost."""
+        if probability <= 0.0:
+            return False
+        lost = probability >= 1.0 or self.rng.random() < probability
+        self.dropped += lost
+        return lost

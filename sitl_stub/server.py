@@ -132,6 +132,8 @@ class Stub:
         )
         self.links = LinkFaults(config.faults, config.seed)
         self.killed = np.zeros(self.n, dtype=bool)
+        self.drop_up = [0.0] * self.n  # per-vehicle extra loss, GCS → vehicle
+        self.drop_down = [0.0] * self.n  # per-vehicle extra loss, vehicle → GCS
         self.partners: list[tuple[str, int]] = [
             (config.target_host, config.base_port + i) for i in range(self.n)
         ]
@@ -213,6 +215,14 @@ class Stub:
 
     def set_drop(self, probability: float) -> None:
         self.config.faults.drop = probability
+
+    def set_link_drop(self, sysid: int, up: float | None = None, down: float | None = None) -> None:
+        """Extra loss on one vehicle's link, per direction (1.0 = that direction is dead)."""
+        i = self._index[sysid]
+        if up is not None:
+            self.drop_up[i] = up
+        if down is not None:
+            self.drop_down[i] = down
 
     def set_latency(self, seconds: float) -> None:
         self.config.faults.latency = seconds
@@ -386,7 +396,7 @@ class Stub:
             self._sendto(i, b"".join(chunk))
 
     def _sendto(self, i: int, data: bytes) -> None:
-        if self.links.drop():
+        if self.links.drop() or self.links.drop_with(self.drop_down[i]):
             return
         latency = self.config.faults.latency
         if latency > 0:
@@ -405,7 +415,7 @@ class Stub:
             self.socket_errors += 1
 
     def _on_datagram(self, i: int, data: bytes, addr: tuple[str | Any, int]) -> None:
-        if self.killed[i] or self.links.drop():
+        if self.killed[i] or self.links.drop() or self.links.drop_with(self.drop_up[i]):
             return
         latency = self.config.faults.latency
         if latency > 0:

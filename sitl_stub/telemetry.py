@@ -212,7 +212,7 @@ class Encoder:
         health = SENSORS
         if v.health_ok() and not v.battery_failed:
             health |= BATTERY_BIT
-        if v.armed or v.arming_refusal(snap.now) is None:
+        if v.arming_refusal(snap.now) is None:
             health |= PREARM_BIT
         return {
             "onboard_control_sensors_present": present,

@@ -1,0 +1,95 @@
+"""Offboard loss, GCS loss and battery failsafes, with PX4's hold-then-act timing."""
+
+from __future__ import annotations
+
+from sitl_stub import Stub, StubConfig
+from sitl_stub.modes import Mode
+from tests.stub.conftest import Gcs, open_gcs, stream_until, until
+from tests.stub.test_commands import ACCEPTED, TEMP_REJECTED, VEL_MASK, mode_of, set_mode, take_off
+
+
+async def start_offboard(stub: Stub, gcs: Gcs) -> None:
+    await take_off(stub, gcs)
+    gcs.setpoint(VEL_MASK)
+    assert await set_mode(gcs, Mode.OFFBOARD) == ACCEPTED
+    start = stub.sim_time
+    await stream_until(gcs, lambda: gcs.setpoint(VEL_MASK), lambda: stub.sim_time - start > 1.0)
+
+
+async def test_offboard_loss_holds_then_resumes(stub_and_gcs: tuple[Stub, Gcs]) -> None:
+    stub, gcs = stub_and_gcs
+    await start_offboard(stub, gcs)
+    t_last = stub.vehicles[0].last_setpoint
+    hb = await gcs.heartbeat_from_vehicle(lambda m: mode_of(m) == Mode.LOITER)
+    assert hb.system_status == 5  # CRITICAL while in failsafe
+    lost_at = next(e.t for e in stub.vehicles[0].log if e.event == "failsafe offboard")
+    assert 1.0 <= lost_at - t_last <= 1.2  # COM_OF_LOSS_T = 1 s
+    # COM_OBL_RC_ACT = 0 (position mode) without RC falls back to Hold: stays in Hold.
+    start = stub.sim_time
+    await until(lambda: stub.sim_time - start > 6.0)
+    assert stub.vehicles[0].mode == Mode.LOITER and stub.vehicles[0].armed
+    # The stream comes back: PX4 returns to the intended mode (offboard).
+    since = gcs.mark()
+
+    def offboard_reported() -> bool:
+        return any(
+            m.get_type() == "HEARTBEAT" and mode_of(m) == Mode.OFFBOARD
+            for m in gcs.messages[since:]
+        )
+
+    await stream_until(gcs, lambda: gcs.setpoint(VEL_MASK), offboard_reported, timeout=5)
+    assert stub.vehicles[0].failsafe is None
+
+
+async def test_offboard_loss_lands_after_com_fail_act_t(base_port: int) -> None:
+    cfg = StubConfig(vehicles=1, base_port=base_port, speed=8.0, params={"COM_OBL_RC_ACT": 4})
+    async with Stub(cfg) as stub:
+        gcs = await open_gcs(base_port)
+        gcs.start_heartbeats()
+        await start_offboard(stub, gcs)
+        await gcs.heartbeat_from_vehicle(lambda m: mode_of(m) == Mode.LOITER)
+        t_hold = stub.sim_time
+        await gcs.heartbeat_from_vehicle(lambda m: mode_of(m) == Mode.LAND, timeout=5)
+        assert 4.5 <= stub.sim_time - t_hold <= 6.5  # COM_FAIL_ACT_T = 5 s of hold first
+        await until(lambda: not stub.vehicles[0].armed, timeout=10)
+        gcs.close()
+
+
+async def test_gcs_loss_triggers_rtl(base_port: int) -> None:
+    params = {"RTL_RETURN_ALT": 5.0, "COM_FAIL_ACT_T": 1.0}
+    async with Stub(StubConfig(vehicles=1, base_port=base_port, speed=10.0, params=params)) as stub:
+        gcs = await open_gcs(base_port)
+        gcs.start_heartbeats()
+        await take_off(stub, gcs)
+        gcs.stop_heartbeats()
+        await until(lambda: stub.vehicles[0].mode == Mode.RTL, timeout=5)
+        assert any(e.event == "failsafe gcs" for e in stub.vehicles[0].log)
+        await until(lambda: not stub.vehicles[0].armed, timeout=10)
+        gcs.close()
+
+
+async def test_battery_failure_refuses_arming_and_lands(base_port: int) -> None:
+    cfg = StubConfig(vehicles=1, base_port=base_port, speed=4.0, params={"COM_LOW_BAT_ACT": 2})
+    async with Stub(cfg) as stub:
+        gcs = await open_gcs(base_port)
+        gcs.start_heartbeats()
+        await take_off(stub, gcs)
+        stub.fail_battery(1)
+        await gcs.heartbeat_from_vehicle(lambda m: mode_of(m) == Mode.LAND)
+        status = await gcs.wait_type("SYS_STATUS", since=gcs.mark())
+        assert not status.onboard_control_sensors_health & 0x2000000  # battery unhealthy
+        assert not status.onboard_control_sensors_health & 0x10000000  # not armable
+        bat = await gcs.wait_type("BATTERY_STATUS", since=gcs.mark(), timeout=10)
+        assert bat.fault_bitmask and bat.battery_remaining == 0
+        await until(lambda: not stub.vehicles[0].armed, timeout=15)
+        assert (await gcs.command(400, 1)).result == TEMP_REJECTED
+        gcs.close()
+
+
+async def test_battery_failure_default_action_only_warns(stub_and_gcs: tuple[Stub, Gcs]) -> None:
+    stub, gcs = stub_and_gcs
+    await take_off(stub, gcs)
+    since = gcs.mark()
+    stub.fail_battery(1)
+    await gcs.wait_for(lambda m: m.get_type() == "STATUSTEXT" and "attery" in m.text, since=since)
+    assert stub.vehicles[0].mode == Mode.LOITER  # COM_LOW_BAT_ACT = 0: warning only

@@ -1,0 +1,138 @@
+"""Telemetry content, rates, SET_MESSAGE_INTERVAL / REQUEST_MESSAGE, parameters, frames."""
+
+from __future__ import annotations
+
+import math
+import struct
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from sitl_stub import Stub, StubConfig
+from sitl_stub.geo import GeoPoint
+from sitl_stub.mission_file import MissionInfo, StartSpec
+from tests.stub.conftest import Gcs, open_gcs, until
+
+LPN = 32
+
+
+def stream_period(gcs: Gcs, kind: str, since: int) -> float:
+    """Mean simulated period of a stream, from its time_boot_ms stamps."""
+    stamps = [m.time_boot_ms for m in gcs.messages[since:] if m.get_type() == kind]
+    assert len(stamps) >= 3, stamps
+    return (stamps[-1] - stamps[0]) / (len(stamps) - 1) / 1000.0
+
+
+async def test_default_onboard_rates(base_port: int) -> None:
+    async with Stub(StubConfig(vehicles=1, base_port=base_port, speed=1.0)) as stub:
+        gcs = await open_gcs(base_port)
+        since = gcs.mark()
+        start = stub.sim_time
+        await until(lambda: stub.sim_time - start > 2.1)
+        got = [m.get_type() for m in gcs.messages[since:]]
+        # 100 Hz streams run at the 100 Hz tick; lower rates are exact
+        assert got.count("LOCAL_POSITION_NED") >= 150
+        assert 80 <= got.count("GLOBAL_POSITION_INT") <= 110
+        assert 18 <= got.count("ALTITUDE") <= 22
+        assert 9 <= got.count("SYS_STATUS") <= 11
+        assert 1 <= got.count("HEARTBEAT") <= 3
+        gcs.close()
+
+
+async def test_set_message_interval(stub_and_gcs: tuple[Stub, Gcs]) -> None:
+    stub, gcs = stub_and_gcs
+    ack = await gcs.command(511, LPN, 200_000)  # 5 Hz
+    assert ack.result == 0
+    since = gcs.mark()
+    start = stub.sim_time
+    await until(lambda: stub.sim_time - start > 2.0)
+    assert stream_period(gcs, "LOCAL_POSITION_NED", since) == pytest.approx(0.2, abs=0.02)
+    assert (await gcs.command(511, LPN, -1)).result == 0  # off
+    since = gcs.mark()
+    await gcs.wait_type("SYS_STATUS", since=since)
+    await gcs.wait_type("SYS_STATUS", since=gcs.mark())
+    assert not any(m.get_type() == "LOCAL_POSITION_NED" for m in gcs.messages[since + 5 :])
+    assert (await gcs.command(511, 9999, 1000)).result == 3  # unknown message: UNSUPPORTED
+
+
+async def test_request_message(stub_and_gcs: tuple[Stub, Gcs]) -> None:
+    _, gcs = stub_and_gcs
+    since = gcs.mark()
+    assert (await gcs.command(512, 148)).result == 0
+    ver = await gcs.wait_type("AUTOPILOT_VERSION", since=since)
+    assert ver.capabilities & 16  # PARAM_ENCODE_BYTEWISE, as PX4
+    assert (await gcs.command(512, 49)).result == 0
+    await gcs.wait_type("GPS_GLOBAL_ORIGIN", since=since)
+    assert (await gcs.command(512, 12345)).result == 3
+
+
+async def test_timesync_answered(stub_and_gcs: tuple[Stub, Gcs]) -> None:
+    _, gcs = stub_and_gcs
+    since = gcs.mark()
+    gcs.send(mavlink.MAVLink_timesync_message(0, 123456789))
+    reply = await gcs.wait_for(
+        lambda m: m.get_type() == "TIMESYNC" and m.ts1 == 123456789, since=since
+    )
+    assert reply.tc1 > 0
+
+
+async def test_params_list_read_set(stub_and_gcs: tuple[Stub, Gcs]) -> None:
+    stub, gcs = stub_and_gcs
+    since = gcs.mark()
+    gcs.send(mavlink.MAVLink_param_request_list_message(1, 1))
+    first = await gcs.wait_type("PARAM_VALUE", since=since)
+    count = first.param_count
+    await until(lambda: sum(m.get_type() == "PARAM_VALUE" for m in gcs.messages[since:]) >= count)
+    names = {m.param_id for m in gcs.messages[since:] if m.get_type() == "PARAM_VALUE"}
+    assert {"COM_OF_LOSS_T", "COM_OBL_RC_ACT", "MIS_TAKEOFF_ALT", "MPC_XY_VEL_MAX"} <= names
+
+    since = gcs.mark()
+    gcs.send(mavlink.MAVLink_param_request_read_message(1, 1, b"MIS_TAKEOFF_ALT", -1))
+    pv = await gcs.wait_type("PARAM_VALUE", since=since)
+    assert (pv.param_id, pv.param_value, pv.param_type) == ("MIS_TAKEOFF_ALT", 2.5, 9)
+
+    # INT32 is bytewise-encoded, as PX4 does
+    four = struct.unpack("<f", struct.pack("<i", 4))[0]
+    since = gcs.mark()
+    gcs.send(mavlink.MAVLink_param_set_message(1, 1, b"COM_OBL_RC_ACT", four, 6))
+    pv = await gcs.wait_type("PARAM_VALUE", since=since)
+    assert struct.unpack("<i", struct.pack("<f", pv.param_value))[0] == 4
+    assert stub.vehicles[0].params["COM_OBL_RC_ACT"] == 4
+
+    since = gcs.mark()
+    gcs.send(mavlink.MAVLink_param_request_read_message(1, 1, b"NO_SUCH_PARAM", -1))
+    await gcs.wait_for(lambda m: m.get_type() == "STATUSTEXT" and "NO_SUCH" in m.text, since=since)
+
+
+async def test_frames_are_consistent_across_vehicles(base_port: int) -> None:
+    """Every vehicle's local origin is its own start; global/home let a GCS share a frame."""
+    home = GeoPoint(47.397742, 8.545594, 488.0)
+    starts = (StartSpec(3, 0.0, 0.0), StartSpec(8, 30.0, -20.0))  # x east, y north
+    mission = MissionInfo(home=home, starts=starts)
+    async with Stub(StubConfig(base_port=base_port, mission=mission, speed=2.0)):
+        for i, start in enumerate(starts):
+            gcs = await open_gcs(base_port + i)
+            lpn = await gcs.wait_type("LOCAL_POSITION_NED")
+            gpi = await gcs.wait_type("GLOBAL_POSITION_INT")
+            assert lpn._src == (start.sysid, 1) and gpi._src == (start.sysid, 1)
+            assert (lpn.x, lpn.y, lpn.z) == (0.0, 0.0, 0.0)
+            since = gcs.mark()
+            assert (await gcs.command(512, 242, target=(start.sysid, 1))).result == 0
+            hp = await gcs.wait_type("HOME_POSITION", since=since)
+            assert (hp.x, hp.y, hp.z) == (0.0, 0.0, 0.0)
+            here = GeoPoint(gpi.lat * 1e-7, gpi.lon * 1e-7, gpi.alt * 1e-3)
+            north, east, down = home.ned_to(here)
+            assert east == pytest.approx(start.x, abs=0.02)
+            assert north == pytest.approx(start.y, abs=0.02)
+            assert down == pytest.approx(0.0, abs=0.01)
+            assert hp.latitude == gpi.lat and hp.longitude == gpi.lon
+            assert gpi.relative_alt == 0
+            gcs.close()
+
+
+def test_geo_round_trip() -> None:
+    home = GeoPoint(47.397742, 8.545594, 488.0)
+    p = home.offset(123.4, -56.7, 10.0)
+    n, e, d = home.ned_to(p)
+    assert (n, e, d) == pytest.approx((123.4, -56.7, -10.0), abs=1e-6)
+    assert math.isclose(p.alt, 498.0)
