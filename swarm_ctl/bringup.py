@@ -17,6 +17,7 @@ from swarm_ctl.swarm import Swarm
 
 POLL = 0.05  # vehicle seconds between looks at the telemetry
 HOME_POSITION_ID = 242
+PREARM_WAIT = 3.0  # vehicle seconds to wait for SYS_STATUS's pre-arm bit before trying
 
 
 class BringUpError(Exception):
@@ -87,7 +88,7 @@ async def request_rates(swarm: Swarm, i: int, rates: dict[str, float]) -> None:
 
 
 async def healthy(swarm: Swarm, i: int, timeout: float) -> None:
-    """Wait until the vehicle is armable (sensors, pre-arm bit) and placed in the frame."""
+    """Wait until the vehicle's sensors are healthy and it is placed in the mission frame."""
     fleet, vid = swarm.fleet, swarm.ids[i]
     conn = swarm.conns[i]
     # PX4 streams HOME_POSITION slowly (0.5 Hz); ask for it now, as MAVSDK does.
@@ -97,21 +98,22 @@ async def healthy(swarm: Swarm, i: int, timeout: float) -> None:
             conn, fleet, swarm.acks, swarm.clock, cmd.MAV_CMD_REQUEST_MESSAGE, (HOME_POSITION_ID,)
         )
 
-    def ready() -> bool:
-        return bool(fleet.sensors_ok[i] and fleet.prearm_ok[i] and fleet.located[i])
+    def located() -> bool:
+        return bool(fleet.sensors_ok[i] and fleet.located[i])
 
-    if await _until(swarm, ready, timeout):
-        return
-    missing = [
-        name
-        for name, ok in (
-            ("sensors healthy", fleet.sensors_ok[i]),
-            ("pre-arm checks passed", fleet.prearm_ok[i]),
-            ("home position known", fleet.located[i]),
-        )
-        if not ok
-    ]
-    raise BringUpError(vid, f"not ready after {timeout:g} s: missing {', '.join(missing)}")
+    if not await _until(swarm, located, timeout):
+        missing = [
+            name
+            for name, ok in (
+                ("sensors healthy", fleet.sensors_ok[i]),
+                ("home position known", fleet.located[i]),
+            )
+            if not ok
+        ]
+        raise BringUpError(vid, f"not ready after {timeout:g} s: missing {', '.join(missing)}")
+    # The pre-arm bit is only a hint: if it stays clear, arming will be refused and
+    # PX4's own STATUSTEXT says why, which tells the operator more than "not armable".
+    await _until(swarm, lambda: bool(fleet.prearm_ok[i]), PREARM_WAIT)
 
 
 async def offboard_and_arm(swarm: Swarm, i: int) -> None:

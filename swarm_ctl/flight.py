@@ -114,6 +114,8 @@ class Flight:
         self.env = envelope.Envelope.from_mission(mission)
         self.env_monitor = envelope.InterventionMonitor(swarm.ids)
         n = self.fleet.n
+        self.ready = np.zeros(n, bool)  # passed pre-flight
+        self.logged = np.zeros(n, bool)
         self.active = np.zeros(n, bool)  # in the formation
         self.flying = np.zeros(n, bool)  # armed by us and not yet handed off
         self.v_cmd = np.zeros((n, 2))
@@ -191,45 +193,65 @@ class Flight:
         return failures
 
     async def _preflight(self) -> None:
+        """Links, identities, stream rates and health of every vehicle.
+
+        A wrong or duplicate system id is a configuration error and stops the mission
+        before anything arms. A vehicle that is silent or never gets ready is left on
+        the ground (``refusal``) and the mission goes on if enough others are ready.
+        """
         self._set_phase(Phase.CONNECT)
         rows = list(range(self.fleet.n))
         timeout = self.m.flight.connect_timeout
+        failures = await self._gather_rows(rows, lambda i: bringup.connect(self.swarm, i, timeout))
+        self._check_stop()
+        identity = bringup.check_identities(self.swarm)
+        identity += [
+            str(e)
+            for e in failures.values()
+            if isinstance(e, bringup.BringUpError) and "system id" in e.reason
+        ]
+        if identity:
+            for p in identity:
+                self.log.event("refusal", self.clock.now(), message=p)
+            raise PreflightError("; ".join(identity))
 
         async def ready(i: int) -> None:
-            await bringup.connect(self.swarm, i, timeout)
             await bringup.request_rates(self.swarm, i, self.m.flight.telemetry_rates)
             await bringup.healthy(self.swarm, i, timeout)
 
-        failures = await self._gather_rows(rows, ready)
+        ok = [i for i in rows if i not in failures]
+        failures |= await self._gather_rows(ok, ready)
+        self._exclude(failures)
+        self.ready = np.array([i not in failures for i in rows])
+        self._require(int(self.ready.sum()), "ready", failures)
+
+    def _exclude(self, failures: dict[int, BaseException]) -> None:
+        for i, exc in failures.items():
+            self.log.event("refusal", self.clock.now(), vehicle=self.swarm.ids[i], message=str(exc))
+            self.message = f"left on the ground: {exc}"
+
+    def _require(self, n_ok: int, what: str, failures: dict[int, BaseException]) -> None:
         self._check_stop()
-        problems = bringup.check_identities(self.swarm)
-        problems += [str(exc) for exc in failures.values()]
-        if problems:
-            for p in problems:
-                self.log.event("refusal", self.clock.now(), message=p)
-            raise PreflightError("; ".join(problems))
+        if n_ok < self.m.flight.min_vehicles:
+            why = "; ".join(str(e) for e in failures.values())
+            raise PreflightError(
+                f"only {n_ok} of {self.fleet.n} vehicles {what}, mission needs "
+                f"{self.m.flight.min_vehicles}: {why}"
+            )
 
     async def _arm(self) -> None:
         self._set_phase(Phase.ARM)
-        rows = list(range(self.fleet.n))
+        rows = [int(i) for i in np.flatnonzero(self.ready)]
 
         async def arm(i: int) -> None:
             await bringup.offboard_and_arm(self.swarm, i)
             self.flying[i] = True
 
         failures = await self._gather_rows(rows, arm)
-        for i, exc in failures.items():
-            self.log.event("refusal", self.clock.now(), vehicle=self.swarm.ids[i], message=str(exc))
-            self.message = str(exc)
-        self._check_stop()
-        n_ok = int(self.flying.sum())
-        if n_ok < self.m.flight.min_vehicles:
-            why = "; ".join(str(e) for e in failures.values())
-            raise PreflightError(
-                f"only {n_ok} of {self.fleet.n} vehicles armed, mission needs "
-                f"{self.m.flight.min_vehicles}: {why}"
-            )
+        self._exclude(failures)
+        self._require(int(self.flying.sum()), "armed", failures)
         self.active = self.flying.copy()
+        self.logged = self.flying.copy()  # the trajectory's vehicles: those that took off
         self.hold_xy = self.fleet.pos.copy()
         self.v_cmd[:] = 0.0
 
@@ -304,8 +326,10 @@ class Flight:
             self._core_event(ev)
         if t - self._last_states >= self.m.simulation.output_interval:
             self._last_states = t
+            rows = self.logged
             leader_id = self.swarm.ids[res.leader] if res.leader >= 0 else None
-            self.log.states(t, self.swarm.ids, self.fleet.pos, self.fleet.vel, leader_id)
+            ids = [self.swarm.ids[i] for i in np.flatnonzero(rows)]
+            self.log.states(t, ids, self.fleet.pos[rows], self.fleet.vel[rows], leader_id)
 
     def _send(self, v: FloatArray, vz: FloatArray, dt: float) -> None:
         out = envelope.apply(
