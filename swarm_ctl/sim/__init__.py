@@ -1,9 +1,12 @@
 """The fast simulator: the control core flying point masses, and its outputs.
 
 - :func:`simulate` — core + double integrator (optional first-order lag) → :class:`SimResult`
-- :func:`run_simulation` — a mission file's run written to a directory (CSV, metrics, plots)
+- :func:`simulate_mission` — the same, with a mission file's settings
+- :func:`run_simulation` — a mission's run written to a directory (CSV, metrics, plots);
+  this is what ``swarm-ctl simulate`` calls
 """
 
 from swarm_ctl.sim.engine import SimResult, simulate
+from swarm_ctl.sim.run import run_simulation, simulate_mission, to_trajectory
 
-__all__ = ["SimResult", "simulate"]
+__all__ = ["SimResult", "run_simulation", "simulate", "simulate_mission", "to_trajectory"]

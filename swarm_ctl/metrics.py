@@ -1,0 +1,186 @@
+"""Run metrics computed from a recorded trajectory — simulated or flown alike.
+
+Everything here needs only a :class:`~swarm_ctl.trajectory.Trajectory` (what the CSV
+holds), the :class:`~swarm_ctl.control.ControlParams` and the safety radius; leader
+events add the reasons of leader changes when they are known. The formation is
+rebuilt from the recorded leader position with the core's own geometry, so the
+metrics judge the flight against the same nodes the controller aimed at.
+
+Definitions (all distances metres, times seconds from the first sample):
+
+- formation error at t: the largest distance from a node to its nearest vehicle
+  (every node must be taken); ``time_to_formation`` is the first t at which it is
+  ≤ ``FORMATION_TOLERANCE``·d, ``final_formation_error`` its value at the last sample.
+- ``min_pairwise_distance``: smallest distance between two vehicles over the run.
+- ``min_obstacle_clearance``: smallest distance from a vehicle to an obstacle
+  (negative inside a circle); null without obstacles.
+- ``collisions``: episodes of a pair (vehicle–vehicle or vehicle–obstacle) coming
+  closer than the safety radius — counted when the pair enters, not per sample.
+- α: the approach-direction error ∠(p_l − p_t, p_β − p_t) of the leader;
+  ``final_alpha_deg`` at the last sample, ``alpha_at_reach_deg`` when the leader
+  first comes within r^τ of the target (near the target α is numerically noisy).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from swarm_ctl.control import FORMATION_TOLERANCE, ControlParams, LeaderChanged, approach_error
+from swarm_ctl.control.geometry import ObstacleSet, formation_nodes
+from swarm_ctl.control.plane import to_complex
+from swarm_ctl.trajectory import Trajectory
+
+FloatArray = NDArray[np.float64]
+
+
+def alpha_series(traj: Trajectory, params: ControlParams) -> FloatArray:
+    """α(t) in radians for every sample (NaN where no leader is known)."""
+    out = np.full(traj.t.size, np.nan)
+    for k, lead in enumerate(traj.leader):
+        if lead >= 0 and np.isfinite(traj.pos[k, lead]).all():
+            out[k] = approach_error(complex(*traj.pos[k, lead]), params)
+    return out
+
+
+def formation_error_series(traj: Trajectory, params: ControlParams) -> FloatArray:
+    """Largest node-to-nearest-vehicle distance per sample (inf without a leader)."""
+    out = np.full(traj.t.size, np.inf)
+    for k, lead in enumerate(traj.leader):
+        known = np.isfinite(traj.pos[k]).all(axis=1)
+        if lead < 0 or not known[lead]:
+            continue
+        pts = traj.pos[k][known]
+        nodes = formation_nodes(complex(*traj.pos[k, lead]), int(known.sum()), params)
+        if pts.shape[0] > 64:
+            dist, _ = cKDTree(pts).query(nodes)
+        else:
+            diff = nodes[:, None, :] - pts[None, :, :]
+            dist = np.sqrt((diff**2).sum(axis=2)).min(axis=1)
+        out[k] = float(np.max(dist))
+    return out
+
+
+def _pair_distances(pos: FloatArray) -> FloatArray:
+    """(T, N, N) vehicle distances, inf on the diagonal and for unknown positions."""
+    diff = pos[:, :, None, :] - pos[:, None, :, :]
+    dist = np.sqrt((diff**2).sum(axis=3))
+    n = pos.shape[1]
+    dist[:, np.arange(n), np.arange(n)] = np.inf
+    return np.where(np.isfinite(dist), dist, np.inf)
+
+
+def _entries(close: NDArray[np.bool_]) -> int:
+    """Number of False → True transitions along axis 0 (an initial True counts)."""
+    before = np.zeros_like(close[:1])
+    return int(np.count_nonzero(close & ~np.concatenate([before, close[:-1]])))
+
+
+def _pairs(traj: Trajectory, safety_radius: float) -> dict[str, Any]:
+    n = traj.pos.shape[1]
+    if n < 2:
+        return {"min": None, "collisions": 0}
+    if n <= 64:
+        dist = _pair_distances(traj.pos)
+        iu = np.triu_indices(n, 1)
+        upper = dist[:, iu[0], iu[1]]
+        return {"min": float(upper.min()), "collisions": _entries(upper < safety_radius)}
+    best, collisions, prev = math.inf, 0, set[tuple[int, int]]()
+    for k in range(traj.t.size):
+        known = np.isfinite(traj.pos[k]).all(axis=1)
+        idx = np.flatnonzero(known)
+        tree = cKDTree(traj.pos[k][idx])
+        d, _ = tree.query(traj.pos[k][idx], k=2)
+        best = min(best, float(d[:, 1].min()))
+        close = {(int(idx[a]), int(idx[b])) for a, b in tree.query_pairs(safety_radius)}
+        collisions += len(close - prev)
+        prev = close
+    return {"min": best, "collisions": collisions}
+
+
+def _obstacles(traj: Trajectory, params: ControlParams, safety_radius: float) -> dict[str, Any]:
+    if not params.obstacles:
+        return {"min": None, "collisions": 0}
+    obs = ObstacleSet(params.obstacles)
+    t_n = traj.pos.shape[:2]
+    flat = np.nan_to_num(traj.pos.reshape(-1, 2), nan=1e12)
+    dist, _ = obs.clearance(to_complex(flat))
+    dist = dist.reshape(*t_n, -1)
+    return {"min": float(dist.min()), "collisions": _entries(dist < safety_radius)}
+
+
+def _leader_changes(traj: Trajectory, events: Sequence[object] | None) -> list[dict[str, Any]]:
+    ids = traj.ids.tolist()
+    if events is not None:
+        return [
+            {
+                "t": round(e.t, 3),
+                "old": ids[e.old] if e.old >= 0 else None,
+                "new": ids[e.new],
+                "reason": e.reason,
+            }
+            for e in events
+            if isinstance(e, LeaderChanged) and e.reason != "initial"
+        ]
+    out = []
+    for k in np.flatnonzero(np.diff(traj.leader) != 0) + 1:
+        old, new = int(traj.leader[k - 1]), int(traj.leader[k])
+        if old >= 0 and new >= 0:
+            out.append(
+                {
+                    "t": round(float(traj.t[k]), 3),
+                    "old": ids[old],
+                    "new": ids[new],
+                    "reason": "unknown",
+                }
+            )
+    return out
+
+
+def _first_time(t: FloatArray, mask: NDArray[np.bool_]) -> float | None:
+    hits = np.flatnonzero(mask)
+    return None if hits.size == 0 else round(float(t[hits[0]] - t[0]), 3)
+
+
+def compute_metrics(
+    traj: Trajectory,
+    params: ControlParams,
+    safety_radius: float,
+    events: Sequence[object] | None = None,
+) -> dict[str, Any]:
+    """The metrics.json dictionary (plain JSON types) for one recorded run."""
+    err = formation_error_series(traj, params)
+    alpha = alpha_series(traj, params)
+    tol = FORMATION_TOLERANCE * params.spacing
+    pairs = _pairs(traj, safety_radius)
+    obstacles = _obstacles(traj, params, safety_radius)
+    lead_pos = traj.pos[np.arange(traj.t.size), np.maximum(traj.leader, 0)]
+    lead_dist = np.hypot(lead_pos[:, 0] - params.target[0], lead_pos[:, 1] - params.target[1])
+    reach = np.flatnonzero((lead_dist <= params.reach_radius) & (traj.leader >= 0))
+    alpha_reach = float(np.degrees(alpha[reach[0]])) if reach.size else None
+    final_err = float(err[-1])
+    return {
+        "vehicles": int(traj.ids.size),
+        "duration": round(float(traj.t[-1] - traj.t[0]), 3),
+        "formation_tolerance": tol,
+        "time_to_formation": _first_time(traj.t, err <= tol),
+        "final_formation_error": final_err if math.isfinite(final_err) else None,
+        "min_pairwise_distance": pairs["min"],
+        "min_obstacle_clearance": obstacles["min"],
+        "safety_radius": safety_radius,
+        "collisions": {
+            "vehicle_vehicle": pairs["collisions"],
+            "vehicle_obstacle": obstacles["collisions"],
+            "total": pairs["collisions"] + obstacles["collisions"],
+        },
+        "final_alpha_deg": float(np.degrees(alpha[-1])) if np.isfinite(alpha[-1]) else None,
+        "alpha_at_reach_deg": alpha_reach,
+        "time_to_target": _first_time(traj.t, lead_dist <= params.reach_radius),
+        "final_leader_distance_to_target": float(lead_dist[-1]),
+        "leader_changes": _leader_changes(traj, events),
+    }
