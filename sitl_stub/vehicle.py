@@ -61,6 +61,14 @@ TAKEOFF_ALT_RADIUS = 0.8  # NAV_MC_ALT_RAD: takeoff is done this close to the al
 RTL_ARRIVE_RADIUS = 1.0
 
 
+_SEVERITY = {Mode.POSCTL: 2, Mode.LOITER: 5, Mode.RTL: 6, Mode.LAND: 7}
+
+
+def _severity(action: Mode | str) -> int:
+    """PX4's failsafe Action order: the most severe active failsafe wins (disarm = 9)."""
+    return _SEVERITY.get(action, 9) if isinstance(action, Mode) else 9
+
+
 def _int(value: float, default: int = -1) -> int:
     """A command parameter as an int; NaN (MAVSDK's "unset") and garbage give ``default``."""
     return round(value) if math.isfinite(value) and abs(value) < 2**31 else default
@@ -657,9 +665,10 @@ class Vehicle:
             self._start_failsafe(now, "offboard", self._offboard_loss_action(now), out)
         gcs_act = int(self.params["NAV_DLL_ACT"])
         gcs_lost = gcs_act > 0 and self.in_air and not self.gcs_connected(now)
-        if gcs_lost and (self.failsafe is None or self.failsafe.cause == "offboard"):
+        if gcs_lost and (self.failsafe is None or self.failsafe.cause != "gcs"):
             action: Mode | str = {1: Mode.LOITER, 2: Mode.RTL, 3: Mode.LAND}.get(gcs_act, "disarm")
-            self._start_failsafe(now, "gcs", action, out, sticky=True)
+            if self.failsafe is None or _severity(action) > _severity(self.failsafe.action):
+                self._start_failsafe(now, "gcs", action, out, sticky=True)
         fs = self.failsafe
         if fs is not None and not fs.acted and now - fs.since >= self.params["COM_FAIL_ACT_T"]:
             fs.acted = True
@@ -678,7 +687,12 @@ class Vehicle:
     def _start_failsafe(
         self, now: float, cause: str, action: Mode | str, out: list[Action], sticky: bool = False
     ) -> None:
+        """Enter a failsafe: Hold now, the action after COM_FAIL_ACT_T (at once if a
+        failsafe had already acted, as PX4 does not hold twice)."""
+        acted_before = self.failsafe is not None and self.failsafe.acted
         self.failsafe = Failsafe(cause, now, action, sticky=sticky)
+        if acted_before:
+            self.failsafe.since = now - self.params["COM_FAIL_ACT_T"]
         text = {
             "offboard": "No offboard signal",
             "gcs": "No connection to the GCS",
