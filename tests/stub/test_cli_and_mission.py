@@ -1,0 +1,206 @@
+"""The command line (ready line, SIGTERM, --report), mission files, and collision truth."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sitl_stub import Stub, StubConfig
+from sitl_stub.collisions import CollisionMonitor
+from sitl_stub.mission_file import Circle, MissionError, Polyline, load, sample_starts
+from sitl_stub.modes import Mode
+from tests.stub.conftest import free_base_port, open_gcs, stream_until, until
+from tests.stub.test_commands import ACCEPTED, VEL_MASK, set_mode, take_off
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def reference_starts(
+    count: int, x: tuple[float, float], y: tuple[float, float], seed: int, spacing: float
+) -> list[tuple[float, float]]:
+    """docs/mission-format.md's rule, written out independently of the stub."""
+    rng = np.random.default_rng(seed)
+    starts: list[np.ndarray] = []
+    while len(starts) < count:
+        p = rng.uniform((x[0], y[0]), (x[1], y[1]))
+        if all(np.linalg.norm(p - q) >= spacing for q in starts):
+            starts.append(p)
+    return [(float(p[0]), float(p[1])) for p in starts]
+
+
+def test_bundled_mission_starts_follow_the_documented_rule() -> None:
+    info = load(REPO / "missions" / "line_formation.yaml")
+    expected = reference_starts(5, (0, 30), (0, 30), 7, 2 * 2.0)  # min_spacing = 2 × safety
+    assert [(s.x, s.y) for s in info.starts] == expected
+    assert [s.sysid for s in info.starts] == [1, 2, 3, 4, 5]
+    assert info.safety_radius == 2.0
+    assert info.home.lat == 47.397742 and info.home.alt == 488.0
+
+
+def test_mission_list_obstacles_and_errors(tmp_path: Path) -> None:
+    f = tmp_path / "m.yaml"
+    f.write_text(
+        "name: x\nhome: {lat: 10, lon: 20, alt: 5}\n"
+        "vehicles:\n  list:\n    - {id: 7, start: [1, 2]}\n    - {id: 3, start: [10, 0], link: x}\n"
+        "obstacles:\n  - circle: {center: [5, 5], radius: 2}\n"
+        "  - polyline: {points: [[0, 0], [0, 10]]}\nformation: {whatever: 1}\n"
+    )
+    info = load(f)
+    assert [(s.sysid, s.x, s.y) for s in info.starts] == [(7, 1.0, 2.0), (3, 10.0, 0.0)]
+    assert info.obstacles == (Circle((5.0, 5.0), 2.0), Polyline(((0.0, 0.0), (0.0, 10.0))))
+    assert info.safety_radius == 1.0
+    f.write_text("vehicles: {count: 3}\n")
+    with pytest.raises(MissionError):
+        load(f)
+    with pytest.raises(MissionError):
+        sample_starts(50, (0, 1), (0, 1), 0, 5.0)
+
+
+def test_collision_monitor_pairs_and_obstacles() -> None:
+    mon = CollisionMonitor(
+        [1, 2, 3],
+        np.array([[0.0, 0.0], [10.0, 0.0], [50.0, 50.0]]),
+        2.0,
+        (Circle((50.0, 55.0), 2.0), Polyline(((0.0, 20.0), (10.0, 20.0)))),
+    )
+    pos = np.zeros((3, 3))  # local NED, each at its own start
+    mon.check(0.0, pos)
+    assert mon.contacts == []
+    pos[0] = (0.0, 5.0, -5.0)  # vehicle 1: 5 m east, 5 m up: 5 m from vehicle 2
+    pos[1] = (0.0, 0.0, -5.0)
+    mon.check(1.0, pos)
+    assert mon.contacts == []
+    pos[0] = (0.0, 9.0, -4.0)
+    pos[1] = (0.0, 0.5, -4.0)  # 1.5 m apart
+    pos[2] = (2.5, 0.0, 0.0)  # 0.5 m from the circle's edge
+    mon.check(2.0, pos)
+    pos[0] = (0.0, 5.0, -4.0)
+    mon.check(3.0, pos)
+    kinds = {(c.kind, c.a, c.b): c for c in mon.contacts}
+    assert set(kinds) == {("vehicle", 1, 2), ("obstacle", 3, 0)}
+    pair = kinds[("vehicle", 1, 2)]
+    assert (pair.t_start, pair.t_end) == (2.0, 3.0)
+    assert pair.min_distance == pytest.approx(1.5)
+    pos[0] = (19.5, 5.0, -3.0)  # 0.5 m south of the wall at y = 20
+    mon.check(4.0, pos)
+    assert ("obstacle", 1, 1) in {(c.kind, c.a, c.b) for c in mon.contacts}
+
+
+async def test_collision_recorded_in_flight(base_port: int) -> None:
+    from sitl_stub.mission_file import MissionInfo, StartSpec
+
+    mission = MissionInfo(
+        starts=(StartSpec(1, 0.0, 0.0), StartSpec(2, 10.0, 0.0)), safety_radius=1.5
+    )
+    async with Stub(StubConfig(base_port=base_port, mission=mission, speed=6.0)) as stub:
+        gcs = await open_gcs(base_port)
+        gcs.start_heartbeats()
+        await take_off(stub, gcs)
+        gcs.setpoint(VEL_MASK)
+        assert await set_mode(gcs, Mode.OFFBOARD) == ACCEPTED
+        # Vehicle 2 sits on the ground 10 m east; vehicle 1 descends onto it.
+        await stream_until(
+            gcs,
+            lambda: gcs.setpoint(0xDF8, pos=(0.0, 10.0, 0.0)),
+            lambda: bool(stub.collisions.contacts),
+            timeout=15,
+        )
+        c = stub.truth()["collisions"][0]
+        assert (c["kind"], c["a"], c["b"]) == ("vehicle", 1, 2)
+        gcs.close()
+
+
+def test_cli_ready_line_sigterm_and_report(tmp_path: Path) -> None:
+    base = free_base_port(5)
+    report = tmp_path / "report.json"
+    mission = REPO / "missions" / "line_formation.yaml"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sitl_stub",
+            "--mission",
+            str(mission),
+            "--base-port",
+            str(base),
+            "--speed",
+            "5",
+            "--seed",
+            "3",
+            "--report",
+            str(report),
+            "--kill",
+            "2@1",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=REPO,
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+    )
+    try:
+        assert proc.stdout is not None
+        line = proc.stdout.readline()
+        assert line.startswith(f"sitl-stub: 5 vehicles up, sending to 127.0.0.1:{base}..{base + 4}")
+        # Vehicle 2 talks to base + 1 until it is killed at t = 1 s: wait for its silence.
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", base + 1))
+            s.settimeout(1.0)
+            deadline = time.monotonic() + 10
+            heard = 0
+            while time.monotonic() < deadline:
+                try:
+                    s.recvfrom(4096)
+                    heard += 1
+                except TimeoutError:
+                    break
+            assert heard > 0 and time.monotonic() < deadline
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert "collisions" in out
+    data = json.loads(report.read_text())
+    assert data["sim_time"] > 1.0
+    assert [v["sysid"] for v in data["vehicles"]] == [1, 2, 3, 4, 5]
+    assert data["vehicles"][1]["killed"] and not data["vehicles"][0]["killed"]
+    assert data["collisions"] == []
+    v0 = data["vehicles"][0]
+    assert set(v0) >= {"position", "local_ned", "mode", "armed", "log", "start"}
+    assert math.dist(v0["position"][:2], v0["start"]) < 1e-3
+
+
+def test_cli_rejects_bad_arguments() -> None:
+    r = subprocess.run(
+        [sys.executable, "-m", "sitl_stub"], capture_output=True, text=True, cwd=REPO
+    )
+    assert r.returncode != 0 and "--vehicles" in r.stderr
+    r = subprocess.run(
+        [sys.executable, "-m", "sitl_stub", "--vehicles", "1", "--kill", "x"],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+    )
+    assert r.returncode != 0
+
+
+async def test_many_ports_past_nine(base_port: int) -> None:
+    base = free_base_port(12)
+    async with Stub(StubConfig(vehicles=12, base_port=base, speed=1.0)) as stub:
+        gcs = await open_gcs(base + 11)  # PX4 would use 14549 for i > 9; the stub keeps base + i
+        hb = await gcs.wait_type("HEARTBEAT")
+        assert hb._src == (12, 1)
+        await until(lambda: stub.sim_time > 0.1)
+        gcs.close()

@@ -1,0 +1,131 @@
+"""Fault injection (kill, battery, loss, latency) and hostile input."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import random
+import struct
+import time
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from sitl_stub import FaultPlan, Stub, StubConfig
+from sitl_stub.modes import Mode
+from sitl_stub.wire import x25crc
+from tests.stub.conftest import Gcs, open_gcs, until
+from tests.stub.test_commands import ACCEPTED, ARM, take_off
+
+
+async def test_kill_silences_vehicle_at_sim_time(base_port: int) -> None:
+    plan = FaultPlan(kills=[(2, 3.0)])
+    async with Stub(StubConfig(vehicles=2, base_port=base_port, speed=4.0, faults=plan)) as stub:
+        g1, g2 = await open_gcs(base_port), await open_gcs(base_port + 1)
+        await until(lambda: stub.sim_time > 3.2)
+        since2, since1 = g2.mark(), g1.mark()
+        await g1.wait_type("HEARTBEAT", since=since1)
+        await g1.wait_type("HEARTBEAT", since=g1.mark())
+        assert len(g2.messages) == since2  # vehicle 2 is silent
+        assert stub.truth()["vehicles"][1]["killed"]
+        g2.heartbeat()
+        g2.send(mavlink.MAVLink_command_long_message(2, 1, ARM, 0, 1, 0, 0, 0, 0, 0, 0))
+        await g1.wait_type("HEARTBEAT", since=g1.mark())
+        assert not stub.vehicles[1].armed and len(g2.messages) == since2
+        g1.close()
+        g2.close()
+
+
+async def test_killed_vehicle_runs_its_failsafes(base_port: int) -> None:
+    async with Stub(StubConfig(vehicles=1, base_port=base_port, speed=10.0)) as stub:
+        gcs = await open_gcs(base_port)
+        gcs.start_heartbeats()
+        await take_off(stub, gcs)
+        stub.kill(1)
+        # No GCS heartbeats reach it any more: COM_DL_LOSS_T then NAV_DLL_ACT = 2 (RTL).
+        await until(lambda: stub.vehicles[0].mode == Mode.RTL, timeout=10)
+        gcs.close()
+
+
+async def test_battery_fail_from_plan(base_port: int) -> None:
+    plan = FaultPlan(battery_fails=[(1, 1.0)])
+    async with Stub(StubConfig(vehicles=1, base_port=base_port, speed=4.0, faults=plan)) as stub:
+        gcs = await open_gcs(base_port)
+        gcs.heartbeat()
+        await until(lambda: stub.vehicles[0].battery_failed)
+        assert (await gcs.command(ARM, 1)).result == 1
+        gcs.close()
+
+
+async def test_full_loss_means_silence(base_port: int) -> None:
+    async with Stub(StubConfig(vehicles=1, base_port=base_port, speed=4.0)) as stub:
+        gcs = await open_gcs(base_port)
+        stub.set_drop(1.0)
+        await asyncio.sleep(0.05)  # let datagrams already in flight land
+        since = gcs.mark()
+        start = stub.sim_time
+        await until(lambda: stub.sim_time - start > 2.0)
+        assert len(gcs.messages) == since
+        stub.set_drop(0.0)
+        await gcs.wait_type("HEARTBEAT", since=gcs.mark())
+        gcs.close()
+
+
+async def test_partial_loss_is_seeded_and_roughly_right(base_port: int) -> None:
+    plan = FaultPlan(drop=0.3)
+    cfg = StubConfig(vehicles=1, base_port=base_port, speed=2.0, faults=plan, seed=11)
+    async with Stub(cfg) as stub:
+        gcs = await open_gcs(base_port)
+        start = stub.sim_time
+        await until(lambda: stub.sim_time - start > 2.0)
+        t = stub.truth()["datagrams"]
+        lost = t["dropped_by_fault"] / (t["dropped_by_fault"] + t["out"])
+        assert lost == pytest.approx(0.3, abs=0.07)
+        gcs.close()
+
+
+async def test_latency_delays_replies(base_port: int) -> None:
+    plan = FaultPlan(latency=0.15)
+    async with Stub(StubConfig(vehicles=1, base_port=base_port, faults=plan)):
+        gcs = await open_gcs(base_port)
+        t0 = time.monotonic()
+        ack = await gcs.command(31000)
+        assert ack.result == 3
+        assert time.monotonic() - t0 >= 0.3  # 0.15 s each way
+        gcs.close()
+
+
+def _frame(msgid: int, crc_extra: int, payload: bytes, sysid: int = 255) -> bytes:
+    header = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, 0, sysid, 190, msgid, 0)
+    crc = x25crc(bytes((crc_extra,)), x25crc(header[1:] + payload))
+    return header + payload + crc.to_bytes(2, "little")
+
+
+async def test_hostile_datagrams_never_crash(stub_and_gcs: tuple[Stub, Gcs]) -> None:
+    stub, gcs = stub_and_gcs
+    rng = random.Random(5)
+    good = mavlink.MAVLink_command_long_message(1, 1, 31000, 0, 0, 0, 0, 0, 0, 0, 0)
+    raw = good.pack(gcs.mav)
+    cl = mavlink.MAVLink_command_long_message
+    for _ in range(300):
+        gcs.send_raw(os.urandom(rng.randrange(0, 300)))
+        gcs.send_raw(raw[: rng.randrange(1, len(raw))])  # truncated
+        gcs.send_raw(b"\xfd" * rng.randrange(1, 40))
+        # Valid CRC, hostile content: random payload of every handled message type.
+        for msgid, cls in (
+            (76, cl),
+            (84, mavlink.MAVLink_set_position_target_local_ned_message),
+            (23, mavlink.MAVLink_param_set_message),
+            (20, mavlink.MAVLink_param_request_read_message),
+            (11, mavlink.MAVLink_set_mode_message),
+        ):
+            payload = os.urandom(rng.randrange(1, cls.unpacker.size + 1))
+            gcs.send_raw(_frame(msgid, cls.crc_extra, payload))
+        await asyncio.sleep(0.002)  # pace the flood so the socket buffer does not overflow
+    # NaN / inf everywhere in a well-formed command
+    for cmd in (400, 176, 22, 21, 20, 511, 512):
+        inf = float("inf")
+        gcs.send(cl(1, 1, cmd, 0, float("nan"), inf, -inf, float("nan"), inf, 0, float("nan")))
+    assert (await gcs.command(31000)).result == 3  # still answering
+    assert stub.truth()["datagrams"]["handler_errors"] == 0, stub.last_error
+    assert (await gcs.command(ARM, 1)).result in (ACCEPTED, 1)
