@@ -17,6 +17,7 @@ from swarm_ctl.swarm import Swarm
 
 POLL = 0.05  # vehicle seconds between looks at the telemetry
 HOME_POSITION_ID = 242
+FOREIGN_WAIT = 3.0  # vehicle seconds of hearing only another system id before giving up
 PREARM_WAIT = 3.0  # vehicle seconds to wait for SYS_STATUS's pre-arm bit before trying
 
 
@@ -44,7 +45,15 @@ async def connect(swarm: Swarm, i: int, timeout: float) -> None:
     """Wait for the expected system id's HEARTBEAT on link ``i``."""
     fleet, vid = swarm.fleet, swarm.ids[i]
     link = swarm.conns[i].link
-    if await _until(swarm, lambda: fleet.sysid[i] == vid, timeout):
+    start = swarm.clock.now()
+
+    def settled() -> bool:
+        # another id answering for a while and ours never: a wiring error, say so now
+        wrong = bool(fleet.foreign[i]) and swarm.clock.now() - start > FOREIGN_WAIT
+        return bool(fleet.sysid[i] == vid) or wrong
+
+    await _until(swarm, settled, timeout)
+    if fleet.sysid[i] == vid:
         return
     if fleet.foreign[i]:
         seen = ", ".join(str(s) for s in sorted(fleet.foreign[i]))

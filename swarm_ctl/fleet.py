@@ -33,6 +33,7 @@ MAV_STATE_CRITICAL = 5
 MAV_STATE_EMERGENCY = 6
 MAV_LANDED_STATE_ON_GROUND = 1
 MAV_LANDED_STATE_IN_AIR = 2
+MAV_BATTERY_CHARGE_STATE_CRITICAL = 3
 
 
 def _nan(n: int, *shape: int) -> FloatArray:
@@ -59,6 +60,7 @@ class FleetState:
     origin_en: FloatArray = field(init=False)  # vehicle frame origin in the mission frame
     origin_up: FloatArray = field(init=False)
     battery: FloatArray = field(init=False)  # remaining fraction
+    charge_state: IntArray = field(init=False)  # MAV_BATTERY_CHARGE_STATE (0 unknown)
     sensors_ok: BoolArray = field(init=False)
     prearm_ok: BoolArray = field(init=False)
     received: IntArray = field(init=False)
@@ -83,6 +85,7 @@ class FleetState:
         self.origin_en = _nan(n, 2)
         self.origin_up = _nan(n)
         self.battery = _nan(n)
+        self.charge_state = np.zeros(n, np.int64)
         self.sensors_ok = np.zeros(n, bool)
         self.prearm_ok = np.zeros(n, bool)
         self.received = np.zeros(n, np.int64)
@@ -153,6 +156,7 @@ class FleetState:
         self.landed[i] = msg.landed_state
 
     def _battery(self, i: int, msg: Any, now: float) -> None:
+        self.charge_state[i] = msg.charge_state
         if msg.battery_remaining >= 0:
             self.battery[i] = msg.battery_remaining / 100.0
 
@@ -204,6 +208,10 @@ class FleetState:
         return (self.system_status == MAV_STATE_CRITICAL) | (
             self.system_status == MAV_STATE_EMERGENCY
         )
+
+    def battery_critical(self) -> BoolArray:
+        """Batteries at CRITICAL or worse (emergency, failed, unhealthy)."""
+        return self.charge_state >= MAV_BATTERY_CHARGE_STATE_CRITICAL
 
     def recent_text(self, i: int, since: float) -> str:
         """STATUSTEXT lines from vehicle ``i`` since ``since``, joined (for refusals)."""

@@ -77,6 +77,7 @@ class FlightResult:
     leader_changes: list[dict[str, Any]] = field(default_factory=list)
     core_events: list[Event] = field(default_factory=list)  # as the control core gave them
     late_ticks: int = 0  # control ticks that fell a whole period behind
+    final_formation_error: float = math.inf  # of the vehicles still in the formation
     t_end: float = 0.0
 
 
@@ -130,6 +131,7 @@ class Flight:
         self.message = ""
         self.t_start = 0.0
         self._last_states = -math.inf
+        self._side_tasks: set[asyncio.Task[None]] = set()  # commands to dropped vehicles
 
     # -- the sequence ---------------------------------------------------------------------
 
@@ -290,13 +292,20 @@ class Flight:
         drops = supervisor.check(self.fleet, self.active, t, self.m.flight.link_timeout)
         for drop in drops:
             self.active[drop.index] = False
-            self.flying[drop.index] = False  # PX4 or a pilot has it now; never fight them
+            # PX4 or a pilot has it now (never fight them), unless we must land it ourselves
+            self.flying[drop.index] = bool(drop.action)
             row = np.zeros(self.fleet.n, bool)
             row[drop.index] = True
             self.swarm.stop_streaming(row)
             self.result.drops.append(drop)
             self.message = f"vehicle {drop.vehicle_id} dropped: {drop.reason}"
-            self.log.event("drop", t, vehicle=drop.vehicle_id, reason=drop.reason)
+            self.log.event(
+                "drop", t, vehicle=drop.vehicle_id, reason=drop.reason, action=drop.action
+            )
+            if drop.action:
+                task = asyncio.create_task(self._command_all(row, drop.action))
+                self._side_tasks.add(task)
+                task.add_done_callback(self._side_tasks.discard)
         n = int(self.active.sum())
         if n < self.m.flight.min_vehicles:
             raise Abort(
@@ -321,7 +330,7 @@ class Flight:
         v = velocity_setpoint(self.v_cmd, res.u, dt, self.params)
         self._send(v, self._altitude_rate(), dt)
         self.leader, self.alpha = res.leader, res.alpha
-        self.formation_error = res.formation_error
+        self.formation_error = self.result.final_formation_error = res.formation_error
         for ev in res.events:
             self._core_event(ev)
         if t - self._last_states >= self.m.simulation.output_interval:

@@ -127,6 +127,7 @@ def _finish_log(
         "arrived": result.arrived,
         "drops": [{"vehicle": d.vehicle_id, "t": d.t, "reason": d.reason} for d in result.drops],
         "late_ticks": result.late_ticks,
+        "formation_error_active": result.final_formation_error,
     }
     report = stub.report() if stub else None
     if report is not None:

@@ -6,7 +6,11 @@ A vehicle leaves the formation for good when it is
 - ``not offboard``: its mode left OFFBOARD after we put it there (a pilot took over,
   or PX4's own failsafe switched mode) -- we must not fight the pilot;
 - ``failsafe``: it reports CRITICAL/EMERGENCY system status;
-- ``disarmed``: it disarmed in the air or was disarmed under us.
+- ``disarmed``: it disarmed in the air or was disarmed under us;
+- ``battery critical``: its battery reports CRITICAL or worse while PX4 keeps it in
+  OFFBOARD (COM_LOW_BAT_ACT = 0, PX4's default, only warns): we land it ourselves. When
+  PX4's own battery failsafe has switched mode, the ``not offboard`` rule applies
+  first and we leave the vehicle to PX4.
 
 The rest of the swarm is rebuilt without it by the control core (active mask), and a
 lost leader is re-elected there. Below ``min_vehicles`` the mission aborts.
@@ -32,6 +36,7 @@ class Drop:
     vehicle_id: int
     t: float
     reason: str
+    action: str = ""  # what the ground station must command ("land"), or nothing
 
 
 def check(
@@ -44,6 +49,7 @@ def check(
         ("failsafe", fleet.failsafe()),
         ("disarmed", ~fleet.armed),
         ("not offboard", main_mode != (OFFBOARD >> 16)),
+        ("battery critical", fleet.battery_critical()),
     )
     left = active.copy()
     drops = []
@@ -52,6 +58,7 @@ def check(
             detail = reason
             if reason == "not offboard":
                 detail = f"not offboard (now {fleet.mode(int(i))})"
-            drops.append(Drop(int(i), int(fleet.expected_ids[i]), now, detail))
+            action = "land" if reason == "battery critical" else ""
+            drops.append(Drop(int(i), int(fleet.expected_ids[i]), now, detail, action))
         left &= ~bad
     return tuple(drops)

@@ -1,0 +1,86 @@
+"""End-to-end helpers: fly a mission through the bundled stub over real UDP sockets."""
+
+from __future__ import annotations
+
+import socket
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from swarm_ctl.fly import FlyOptions, FlyOutcome, fly
+from swarm_ctl.mission import load_mission
+
+ROOT = Path(__file__).resolve().parents[2]
+
+#: Streams the controller asks for in tests (SET_MESSAGE_INTERVAL, as a swarm GCS
+#: would on a shared radio): position fast enough for 20 Hz control, the rest lean,
+#: so an accelerated stub keeps up on a 2-core machine.
+LEAN_RATES = {
+    "LOCAL_POSITION_NED": 50.0,
+    "ATTITUDE": 0.0,
+    "ATTITUDE_QUATERNION": 0.0,
+    "GLOBAL_POSITION_INT": 5.0,
+    "ALTITUDE": 0.0,
+    "POSITION_TARGET_LOCAL_NED": 0.0,
+}
+
+
+def port_block(n: int, start: int = 20000) -> int:
+    """A base port such that base .. base+n-1 can all be bound on UDP right now."""
+    base = start
+    while base < 60000:
+        socks = []
+        try:
+            for k in range(n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("0.0.0.0", base + k))
+            return base
+        except OSError:
+            base += n + 7
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free UDP port block")
+
+
+_next_start = [20000 + (hash(ROOT) % 97) * 100]
+
+
+def next_base(n: int) -> int:
+    """Distinct port blocks for the flights of one test session."""
+    base = port_block(n, _next_start[0])
+    _next_start[0] = base + n + 3
+    return base
+
+
+def variant(src: Path, dst: Path, **overrides: Any) -> Path:
+    """A copy of mission ``src`` with top-level sections merged from ``overrides``."""
+    data = yaml.safe_load(src.read_text())
+    for key, value in overrides.items():
+        if isinstance(value, dict) and isinstance(data.get(key), dict):
+            data[key] = {**data[key], **value}
+        else:
+            data[key] = value
+    dst.write_text(yaml.safe_dump(data, sort_keys=False))
+    return dst
+
+
+async def fly_file(
+    path: Path, log_dir: Path, speed: float = 5.0, stub_args: list[str] | None = None
+) -> FlyOutcome:
+    mission = load_mission(path)
+    opts = FlyOptions(
+        log_dir=log_dir,
+        sitl_speed=speed,
+        base_port=next_base(mission.vehicles.n),
+        stub_args=stub_args or [],
+        live=False,
+    )
+    return await fly(mission, path, opts)
+
+
+def lean(src: Path, dst: Path, **flight: Any) -> Path:
+    """``variant`` with the lean telemetry rates and extra flight settings."""
+    return variant(src, dst, flight={"telemetry_rates": LEAN_RATES, **flight})

@@ -1,0 +1,88 @@
+"""The default mission flown end to end through the bundled stub, and its flight log."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+
+from swarm_ctl.mission import load_mission
+from swarm_ctl.sim.run import run_simulation
+from swarm_ctl.trajectory import read_trajectory
+from tests.fly.conftest import ROOT, fly_file, lean
+
+DEFAULT = ROOT / "missions" / "line_formation.yaml"
+
+
+@pytest.fixture(scope="module")
+def flown(tmp_path_factory: pytest.TempPathFactory) -> tuple[object, Path, dict]:
+    import asyncio
+
+    tmp = tmp_path_factory.mktemp("default")
+    path = lean(DEFAULT, tmp / "line_formation.yaml")
+    outcome = asyncio.run(fly_file(path, tmp / "log", speed=5.0))
+    sim = run_simulation(load_mission(path), tmp / "sim", progress=False)
+    return outcome, tmp / "log", sim
+
+
+def test_mission_completes_and_lands(flown: tuple) -> None:
+    outcome, _, _ = flown
+    r = outcome.result
+    assert r.ok, r.reason
+    assert str(r.phase) == "done" and r.arrived and not r.drops
+    truth = outcome.stub_report
+    assert truth is not None and truth["collisions"] == []
+    for v in truth["vehicles"]:
+        assert not v["armed"] and v["mode"] == "AUTO.LAND", v
+        assert v["position"][2] == pytest.approx(0.0, abs=0.05)  # on the ground
+    # the stub's ground truth: every vehicle ended near the target area it was flown to
+    target = np.array(load_mission(DEFAULT).target.position)
+    ends = np.array([v["position"][:2] for v in truth["vehicles"]])
+    assert np.linalg.norm(ends - target, axis=1).max() < 5 * 10.0
+
+
+def test_same_outcome_as_simulate(flown: tuple) -> None:
+    """The closed loop through MAVLink and the stub's lagging point masses matches
+    the ideal double integrator within stated tolerances (times are measured from
+    the start of the formation phase in the flight, from t = 0 in the simulation)."""
+    outcome, _, sim = flown
+    m = outcome.metrics
+    assert m["collisions"]["total"] == 0 and sim["collisions"]["total"] == 0
+    assert m["time_to_formation"] is not None and sim["time_to_formation"] is not None
+    assert m["time_to_target"] == pytest.approx(sim["time_to_target"], rel=0.15)
+    assert m["time_to_formation"] == pytest.approx(sim["time_to_formation"], rel=0.25)
+    assert abs(m["alpha_at_reach_deg"]) < 2.0 and abs(sim["alpha_at_reach_deg"]) < 2.0
+    assert m["min_pairwise_distance"] > 2 * load_mission(DEFAULT).safety_radius
+    assert m["leader_changes"] == sim["leader_changes"] == []
+
+
+def test_flight_log_is_complete(flown: tuple) -> None:
+    _, log, _ = flown
+    mlog = mavutil.mavlink_connection(str(log / "flight.tlog"))
+    seen: dict[str, int] = {}
+    last_ts = 0.0
+    while (msg := mlog.recv_match()) is not None:
+        seen[msg.get_type()] = seen.get(msg.get_type(), 0) + 1
+        assert msg._timestamp >= last_ts - 1e-3
+        last_ts = msg._timestamp
+    for mtype in (
+        "HEARTBEAT",
+        "LOCAL_POSITION_NED",
+        "SET_POSITION_TARGET_LOCAL_NED",
+        "COMMAND_LONG",
+        "COMMAND_ACK",
+        "HOME_POSITION",
+    ):
+        assert seen.get(mtype, 0) > 0, mtype
+    events = [json.loads(line) for line in (log / "events.jsonl").read_text().splitlines()]
+    phases = [e["phase"] for e in events if e["kind"] == "phase"]
+    assert phases == ["connect", "arm", "climb", "formation", "hold", "land", "done"]
+    traj = read_trajectory(log / "trajectory.csv")
+    assert traj.ids.tolist() == [1, 2, 3, 4, 5] and traj.t.size > 100
+    metrics = json.loads((log / "metrics.json").read_text())
+    assert metrics["ok"] is True
+    for png in ("trajectories.png", "alpha.png"):
+        assert (log / png).stat().st_size > 10_000
