@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 import random
 import socket
@@ -95,10 +96,8 @@ class Gcs(asyncio.DatagramProtocol):
             if left <= 0:
                 raise AssertionError("timed out waiting for a matching message")
             self._event.clear()
-            try:
+            with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(self._event.wait(), timeout=min(left, 0.2))
-            except TimeoutError:
-                pass
 
     async def wait_type(self, kind: str, timeout: float = 5.0, since: int = 0) -> Any:
         return await self.wait_for(lambda m: m.get_type() == kind, timeout, since)

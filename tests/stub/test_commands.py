@@ -31,7 +31,7 @@ async def take_off(stub: Stub, gcs: Gcs) -> None:
 
 
 async def test_heartbeat_encoding(stub_and_gcs: tuple[Stub, Gcs]) -> None:
-    stub, gcs = stub_and_gcs
+    _stub, gcs = stub_and_gcs
     hb = await gcs.wait_type("HEARTBEAT")
     assert hb._src == (1, 1)
     assert (hb.type, hb.autopilot, hb.system_status) == (2, 12, 3)
@@ -76,7 +76,7 @@ async def test_disarm_refused_in_air_unless_forced(stub_and_gcs: tuple[Stub, Gcs
 
 
 async def test_arm_refused_in_land_and_rtl(stub_and_gcs: tuple[Stub, Gcs]) -> None:
-    stub, gcs = stub_and_gcs
+    _stub, gcs = stub_and_gcs
     for mode in (Mode.LAND, Mode.RTL):
         assert await set_mode(gcs, mode) == ACCEPTED
         assert (await gcs.command(ARM, 1)).result == TEMP_REJECTED
@@ -85,7 +85,7 @@ async def test_arm_refused_in_land_and_rtl(stub_and_gcs: tuple[Stub, Gcs]) -> No
 
 
 async def test_offboard_arming_needs_a_setpoint_stream(stub_and_gcs: tuple[Stub, Gcs]) -> None:
-    stub, gcs = stub_and_gcs
+    _stub, gcs = stub_and_gcs
     assert await set_mode(gcs, Mode.OFFBOARD) == ACCEPTED  # disarmed: switch accepted
     await gcs.heartbeat_from_vehicle(lambda m: mode_of(m) == Mode.OFFBOARD)
     assert (await gcs.command(ARM, 1)).result == TEMP_REJECTED
