@@ -29,8 +29,7 @@ circle, and the closest free node is the nearest free index to its projection
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -53,9 +52,8 @@ BRANCH_NAMES = {
 }
 
 
-@dataclass(frozen=True)
-class Assignment:
-    """Result of Algorithm 1 for one instant.
+class Assignment(NamedTuple):
+    """Result of Algorithm 1 for one instant (a NamedTuple: cheap to build per step).
 
     node_of: node index (line order) whose active circle each robot is in, else −1.
     branch:  per-robot branch code (:data:`HOLD`, :data:`ADVANCE`, :data:`FREE`, …).
@@ -87,20 +85,29 @@ def assign(
     n_nodes: int,
     leader_node: int,
     params: ControlParams,
+    *,
+    follower: BoolArray | None = None,
+    pred_table: IntArray | None = None,
 ) -> Assignment:
     """Classify every robot into Algorithm 1's branches and pick its goal node.
 
     ``zl`` is p_l (where node ``leader_node`` sits), ``direction`` the unit vector
-    n_ld along the line; dropped robots (``~active``) take no part. Written for few
-    numpy calls (each costs ~1 µs, which dominates for small swarms).
+    n_ld along the line; dropped robots (``~active``) take no part. ``follower``
+    (active and not the leader) and ``pred_table`` (:func:`predecessor` of every node)
+    may be passed in by a caller that keeps them; they are derived otherwise. Written
+    for few numpy calls: each costs ~1 µs, which dominates for small swarms.
     """
-    # robot positions in node units: real part = index along the line, imag = across
-    w = (z - zl) * (direction.conjugate() / params.spacing) + leader_node
+    # positions in node units: real part = index along the line, imag = across it
+    scale = direction.conjugate() / params.spacing
+    w = z * scale + (leader_node - zl * scale)
     s = w.real
     kf = np.minimum(np.maximum(np.rint(s), 0.0), n_nodes - 1.0)
     dist = np.abs(w - kf)  # distance to the closest node, in units of d
     inside = dist < 0.5  # r_a = d/2
-    all_active = np.count_nonzero(active) == active.shape[0]
+    if follower is None:
+        follower = active.copy()
+        follower[leader] = False
+    all_active = active.shape[0] == n_nodes
     if not all_active:
         inside &= active
     k = kf.astype(np.int64)
@@ -112,9 +119,9 @@ def assign(
     n_occupied = np.count_nonzero(occupied)
     unique = n_occupied == np.count_nonzero(inside)
     owner = inside if unique else _owners(k, dist, inside, leader)
-    follower = active.copy()
-    follower[leader] = False
-    pred = k - np.sign(k - leader_node)  # the neighbour one step closer to the leader
+    if pred_table is None:
+        pred_table = predecessor(np.arange(n_nodes), leader_node)
+    pred = pred_table[k]  # the neighbour one step closer to the leader
     owner_f = owner & follower
     advance = owner_f & ~occupied[pred]
     free = follower ^ owner_f
@@ -127,13 +134,7 @@ def assign(
         branch[~active] = INACTIVE
     full = n_occupied == n_nodes
     error = params.spacing * float((dist * owner).max()) if full else float("inf")
-    return Assignment(
-        node_of=np.where(inside, k, -1),
-        branch=branch,
-        goal=goal,
-        occupied=occupied,
-        formation_error=error,
-    )
+    return Assignment(np.where(inside, k, -1), branch, goal, occupied, error)
 
 
 def _owners(k: IntArray, dist: FloatArray, inside: BoolArray, leader: int) -> BoolArray:
@@ -155,24 +156,41 @@ def _owners(k: IntArray, dist: FloatArray, inside: BoolArray, leader: int) -> Bo
     return owner
 
 
+#: Up to this many (free robots × free nodes) the closest free node is found densely.
+_DENSE_FREE = 256
+
+
 def nearest_free_node(
     s: NDArray[np.floating[Any]], occupied: BoolArray, fallback: IntArray
 ) -> IntArray:
     """Nearest free node index to each line coordinate s (ties go toward lower index).
 
-    The nodes lie on a line, so Euclidean nearness equals nearness of indices to s.
+    The nodes lie on a line, so Euclidean nearness equals nearness of indices to s:
+    a dense |s − free| argmin for few robots, ``searchsorted`` (O(N log N)) for many.
     With no free node (impossible with as many nodes as robots and some robot free)
     the robot's closest node ``fallback`` is returned.
     """
     free_nodes = np.flatnonzero(~occupied)
     if free_nodes.size == 0:
         return fallback
+    if free_nodes.size * s.size <= _DENSE_FREE:
+        dense: IntArray = free_nodes[np.abs(s[:, None] - free_nodes).argmin(axis=1)]
+        return dense
     last = free_nodes.size - 1
     idx = np.searchsorted(free_nodes, s)
     lo = free_nodes[np.maximum(idx - 1, 0)]
     hi = free_nodes[np.minimum(idx, last)]
     result: IntArray = np.where(np.abs(s - lo) <= np.abs(s - hi), lo, hi)
     return result
+
+
+def gain_tables(params: ControlParams) -> tuple[FloatArray, FloatArray]:
+    """(position gain, damping gain) per branch code, signs folded in; index −1 is
+    INACTIVE. The free branch's position gain is k3/‖e‖ and is filled in per robot."""
+    kv = params.k_damp_node
+    gains = np.array([0.0, -params.k_node_hold, -params.k_node_advance, 0.0, 0.0])
+    damps = np.array([0.0, -kv, -kv, -kv, 0.0])
+    return gains, damps
 
 
 def node_attraction(
@@ -182,16 +200,19 @@ def node_attraction(
     nodes: ComplexArray,
     node_vel: complex,
     params: ControlParams,
+    tables: tuple[FloatArray, FloatArray] | None = None,
 ) -> ComplexArray:
-    """Algorithm 1's force on every robot (zero for the leader and dropped robots)."""
+    """Algorithm 1's force on every robot (zero for the leader and dropped robots).
+
+    ``tables`` are :func:`gain_tables` (a caller may keep them between steps).
+    """
+    gains, damps = gain_tables(params) if tables is None else tables
     branch = assignment.branch
     e = z - nodes[assignment.goal]
-    # gains indexed by branch code; INACTIVE = −1 picks the last slot
-    kv = params.k_damp_node
-    gain = np.array([0.0, -params.k_node_hold, -params.k_node_advance, 0.0, 0.0])[branch]
-    damp = np.array([0.0, -kv, -kv, -kv, 0.0])[branch]
+    gain = gains[branch]
     free = branch == FREE
     if np.count_nonzero(free):
-        gain[free] = -params.k_node_free / np.maximum(np.abs(e[free]), 1e-9)
-    result: ComplexArray = gain * e + damp * (v - node_vel)
+        ef = e[free]
+        gain[free] = -params.k_node_free / np.maximum(np.abs(ef), 1e-9)
+    result: ComplexArray = gain * e + damps[branch] * (v - node_vel)
     return result

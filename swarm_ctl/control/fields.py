@@ -66,12 +66,15 @@ def repulsion(
     return force
 
 
-def _self_pair_offset(n: int, radius: float) -> FloatArray:
-    """A matrix adding 2·radius on the diagonal (self-pairs then fall outside)."""
-    return np.eye(n) * (2.0 * radius)
+def _distance_floor(n: int, radius: float) -> FloatArray:
+    """Lower bounds for the pair-distance matrix: 2·radius on the diagonal (self-pairs
+    fall outside the field) and the clamp distance elsewhere (coincident robots)."""
+    floor = np.full((n, n), MIN_DIST_FRACTION * radius)
+    np.fill_diagonal(floor, 2.0 * radius)
+    return floor
 
 
-_SELF_PAIRS: dict[tuple[int, float], FloatArray] = {}
+_FLOORS: dict[tuple[int, float], FloatArray] = {}
 
 
 def _repulsion_dense(
@@ -79,15 +82,14 @@ def _repulsion_dense(
 ) -> ComplexArray | None:
     rr = params.repulsion_radius
     n = z.shape[0]
-    eye = _SELF_PAIRS.get((n, rr))
-    if eye is None:
-        eye = _SELF_PAIRS.setdefault((n, rr), _self_pair_offset(n, rr))
+    floor = _FLOORS.get((n, rr))
+    if floor is None:
+        floor = _FLOORS.setdefault((n, rr), _distance_floor(n, rr))
     diff = z[:, None] - z
-    dist = np.abs(diff) + eye
+    dist = np.maximum(np.abs(diff), floor)
     within = dist <= rr
     if not np.count_nonzero(within):
         return None
-    np.maximum(dist, MIN_DIST_FRACTION * rr, out=dist)
     coef = magnitude(dist, rr, params.k_rep1, params.k_rep2) / dist * within
     damp = within * (v[:, None] - v)
     result: ComplexArray = (coef * diff - params.k_damp_rep * damp).sum(axis=1)
@@ -183,10 +185,11 @@ def obstacle_fields(
     if obstacles.count == 0:
         return None, None
     rb = params.obstacle_range
-    dist, normal = obstacles.clearance(z)
+    dist, offset, length = obstacles.clearance_raw(z)
     within = dist <= rb
     if not np.count_nonzero(within):
         return None, None
+    normal = offset / np.maximum(length, 1e-12)
     dcl = np.maximum(dist, MIN_DIST_FRACTION * rb)
     mag = magnitude(dcl, rb, params.k_obs1, params.k_obs2) * within
     repel = (mag * normal).sum(axis=1) - params.k_damp_obs * within.sum(axis=1) * v

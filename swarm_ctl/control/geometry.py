@@ -27,6 +27,7 @@ from __future__ import annotations
 import cmath
 
 import numpy as np
+from numpy.typing import NDArray
 
 from swarm_ctl.control.params import Circle, ControlParams, FloatArray, Obstacle, Polyline
 from swarm_ctl.control.plane import ComplexArray, point, to_xy
@@ -107,6 +108,7 @@ class ObstacleSet:
             b[m] = np.concatenate([pts[1:], np.repeat(pts[-1], pad)])
         self.seg_a = a
         self.seg_ab = b - a
+        self._base: dict[int, NDArray[np.int64]] = {}
         self._conj_ab_over_len2 = np.conj(self.seg_ab) / np.maximum(
             np.abs(self.seg_ab) ** 2, 1e-300
         )
@@ -118,20 +120,29 @@ class ObstacleSet:
         outward, also inside it). d is negative inside a circle. Circles come first,
         then polylines, each in the order given.
         """
-        parts_d: list[FloatArray] = []
-        parts_n: list[ComplexArray] = []
+        dist, offset, length = self.clearance_raw(z)
+        return dist, offset / np.maximum(length, 1e-12)
+
+    def clearance_raw(self, z: ComplexArray) -> tuple[FloatArray, ComplexArray, FloatArray]:
+        """(d_i^o, p_i − p_o, ‖p_i − p_o‖), leaving the normalisation to the caller so a
+        step with every robot out of range never pays for it. For a circle the offset
+        is taken from the centre (the normal is the same) and d = ‖offset‖ − radius."""
+        parts: list[tuple[FloatArray, ComplexArray, FloatArray]] = []
         if self.radii.size:
             rel = z[:, None] - self.centers
             dc = np.abs(rel)
-            parts_n.append(rel / np.maximum(dc, 1e-12))
-            parts_d.append(dc - self.radii)
+            parts.append((dc - self.radii, rel, dc))
         if self.seg_a.size:
             d, relp = self._polyline_clearance(z)
-            parts_n.append(relp / np.maximum(d, 1e-12))
-            parts_d.append(d)
-        if len(parts_d) == 1:
-            return parts_d[0], parts_n[0]
-        return np.concatenate(parts_d, axis=1), np.concatenate(parts_n, axis=1)
+            parts.append((d, relp, d))
+        if len(parts) == 1:
+            return parts[0]
+        dists, offsets, lengths = zip(*parts, strict=True)
+        return (
+            np.concatenate(dists, axis=1),
+            np.concatenate(offsets, axis=1),
+            np.concatenate(lengths, axis=1),
+        )
 
     def _polyline_clearance(self, z: ComplexArray) -> tuple[FloatArray, ComplexArray]:
         ap = z[:, None, None] - self.seg_a
@@ -139,9 +150,13 @@ class ObstacleSet:
         np.clip(t, 0.0, 1.0, out=t)
         rel = ap - t * self.seg_ab
         dist = np.abs(rel)
-        if self.seg_a.shape[1] == 1:
+        n_seg = self.seg_a.shape[1]
+        if n_seg == 1:
             return dist[:, :, 0], rel[:, :, 0]
         best = np.argmin(dist, axis=2)
         n, p = best.shape
-        flat = best + self.seg_a.shape[1] * np.arange(n * p).reshape(n, p)
+        base = self._base.get(n)
+        if base is None:
+            base = self._base.setdefault(n, n_seg * np.arange(n * p).reshape(n, p))
+        flat = best + base
         return dist.reshape(-1)[flat], rel.reshape(-1)[flat]

@@ -38,7 +38,9 @@ from swarm_ctl.control.assignment import (
     Assignment,
     BranchArray,
     assign,
+    gain_tables,
     node_attraction,
+    predecessor,
 )
 from swarm_ctl.control.fields import (
     approach_error,
@@ -179,8 +181,22 @@ def velocity_setpoint(
     setpoint is continuous, its rate never exceeds max_accel and its norm never
     exceeds max_speed; initialise it with the measured velocity when a vehicle joins.
     """
-    v = to_complex(v_cmd_prev) + saturate_complex(to_complex(u), params.max_accel) * dt
-    return to_xy(saturate_complex(v, params.max_speed)).copy()
+    v = velocity_setpoint_complex(to_complex(v_cmd_prev), to_complex(u), dt, params)
+    return to_xy(v).copy()
+
+
+def velocity_setpoint_complex(
+    v_cmd_prev: ComplexArray,
+    u: ComplexArray,
+    dt: float,
+    params: ControlParams,
+    *,
+    u_saturated: bool = False,
+) -> ComplexArray:
+    """:func:`velocity_setpoint` on complex vectors (the simulator's hot path);
+    ``u_saturated`` skips re-saturating a u that comes straight from a step."""
+    accel = u if u_saturated else saturate_complex(u, params.max_accel)
+    return saturate_complex(v_cmd_prev + accel * dt, params.max_speed)
 
 
 class Controller:
@@ -194,6 +210,8 @@ class Controller:
         self.params = params
         self.obstacles = ObstacleSet(params.obstacles)
         self._offsets: dict[int, FloatArray] = {}
+        self._preds: dict[int, IntArray] = {}
+        self._gains = gain_tables(params)
 
     def initial_memory(self) -> ControllerMemory:
         """Memory before the first step (no leader yet: the first step elects one)."""
@@ -205,6 +223,13 @@ class Controller:
             offs = node_offsets(self.params.shape, n_nodes) * self.params.spacing
             self._offsets[n_nodes] = offs
         return offs
+
+    def _pred_table(self, n_nodes: int, leader_node: int) -> IntArray:
+        table = self._preds.get(n_nodes)
+        if table is None:
+            table = predecessor(np.arange(n_nodes), leader_node)
+            self._preds[n_nodes] = table
+        return table
 
     def step(
         self,
@@ -228,6 +253,10 @@ class Controller:
             return _idle(z.shape[0]), ControllerMemory(lmem, False)
         u, terms, nodes, asg, lead_node, zl = self._law(z, v, active, leader)
         formed, fevents = _formation_events(memory.formed, asg.formation_error, t, self.params)
+        if lmem is memory.leader and formed == memory.formed:
+            new_memory = memory
+        else:
+            new_memory = ControllerMemory(lmem, formed)
         result = StepResult(
             u=to_xy(u),
             terms=terms,
@@ -240,7 +269,7 @@ class Controller:
             formation_error=asg.formation_error,
             events=events + fevents,
         )
-        return result, ControllerMemory(lmem, formed)
+        return result, new_memory
 
     def _law(
         self, z: ComplexArray, v: ComplexArray, active: BoolArray, leader: int
@@ -253,11 +282,23 @@ class Controller:
         direction = formation_direction(zl, p)
         nodes = zl + self._node_offsets(n_nodes) * direction
         lead_node = leader_node_index(p.shape, n_nodes)
-        asg = assign(z, active, leader, zl, direction, n_nodes, lead_node, p)
-        node = node_attraction(z, v, asg, nodes, vl, p)
-        receivers = active.copy()
-        receivers[leader] = False
-        rep = repulsion(z, v, receivers, p)
+        follower = active.copy()
+        follower[leader] = False
+        preds = self._pred_table(n_nodes, lead_node)
+        asg = assign(
+            z,
+            active,
+            leader,
+            zl,
+            direction,
+            n_nodes,
+            lead_node,
+            p,
+            follower=follower,
+            pred_table=preds,
+        )
+        node = node_attraction(z, v, asg, nodes, vl, p, self._gains)
+        rep = repulsion(z, v, follower, p)
         u = node + rep if rep is not None else node.copy()
         obs, rot = obstacle_fields(z, v, self.obstacles, p)
         if obs is not None and rot is not None:
@@ -286,7 +327,7 @@ def _sanitise(
     z = to_complex(pos)
     v = to_complex(vel)
     active = np.asarray(active, dtype=np.bool_)
-    if cmath.isfinite(z.sum()) and cmath.isfinite(v.sum()):
+    if cmath.isfinite(np.vdot(z, v)):  # any NaN/inf in either makes the sum non-finite
         return z, v, active
     bad = ~np.isfinite(z)
     z = z.copy()

@@ -11,6 +11,9 @@ sets the control rate, not the accuracy of the vehicle model.
 
 ``drops`` maps a vehicle row to the time it is lost: from then on it is inactive and
 coasts to a stop (as if hovering after a failsafe), still physically present.
+
+The loop keeps (N,2) arrays for the core and the recorder and complex views of the
+same memory for the arithmetic (see :mod:`swarm_ctl.control.plane`).
 """
 
 from __future__ import annotations
@@ -22,8 +25,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from swarm_ctl.control import Controller, ControlParams, Event, velocity_setpoint
+from swarm_ctl.control import Controller, ControlParams, Event
+from swarm_ctl.control.law import velocity_setpoint_complex
 from swarm_ctl.control.params import FloatArray
+from swarm_ctl.control.plane import ComplexArray, to_complex
 
 ProgressCallback = Callable[[float, float], None]
 DAMPING_SOURCES = ("command", "measured")
@@ -115,29 +120,34 @@ def simulate(
     pos = np.array(start, dtype=np.float64)
     vel = np.zeros((n, 2)) if start_velocity is None else np.array(start_velocity, float)
     v_cmd = vel.copy()
-    active = np.ones(n, dtype=np.bool_)
+    # complex views share memory with the (N,2) arrays the core and the recorder see
+    z, v, vc = to_complex(pos), to_complex(vel), to_complex(v_cmd)
     drop_at = np.full(n, np.inf)
     for row, when in (drops or {}).items():
         drop_at[row] = when
+    dropping = bool(np.isfinite(drop_at).any())
+    active = np.ones(n, dtype=np.bool_)
     steps = math.floor(duration / dt + 1e-9)
     rec = _Recorder(every=max(1, round(output_interval / dt)))
     decay = math.exp(-dt / lag) if lag > 0 else 0.0
     events: list[Event] = []
     tick = max(1, steps // 100)
+    damp_source = v_cmd if damping == "command" else vel
     for k in range(steps + 1):
         t = k * dt
-        active = t < drop_at
-        damp_vel = v_cmd if damping == "command" else vel
-        res, mem = ctrl.step(mem, pos, damp_vel, active, t)
+        if dropping:
+            active = t < drop_at
+        res, mem = ctrl.step(mem, pos, damp_source, active, t)
         if res.events:
             events.extend(res.events)
         if k % rec.every == 0 or k == steps:
             rec.add(t, pos, vel, v_cmd, res.leader, active, res.alpha, res.formation_error)
         if k == steps:
             break
-        v_cmd = velocity_setpoint(v_cmd, res.u, dt, params)
-        v_cmd[~active] *= decay  # a dropped vehicle is told nothing and slows down
-        pos, vel = _advance(pos, vel, v_cmd, dt, lag, decay)
+        vc[:] = velocity_setpoint_complex(vc, to_complex(res.u), dt, params, u_saturated=True)
+        if dropping:
+            vc[~active] *= decay  # a dropped vehicle is told nothing and slows down
+        _advance(z, v, vc, dt, lag, decay)
         if progress is not None and k % tick == 0:
             progress(t, duration)
     if progress is not None:
@@ -159,10 +169,14 @@ def simulate(
 
 
 def _advance(
-    pos: FloatArray, vel: FloatArray, v_cmd: FloatArray, dt: float, lag: float, decay: float
-) -> tuple[FloatArray, FloatArray]:
-    """Exact motion over one period for a constant setpoint: ideal or first-order lag."""
+    z: ComplexArray, v: ComplexArray, vc: ComplexArray, dt: float, lag: float, decay: float
+) -> None:
+    """Exact motion over one period for a constant setpoint, in place: ideal (v = v_cmd)
+    or first-order lag τ v̇ = v_cmd − v."""
     if lag <= 0.0:
-        return pos + v_cmd * dt, v_cmd.copy()
-    gap = vel - v_cmd
-    return pos + v_cmd * dt + gap * (lag * (1.0 - decay)), v_cmd + gap * decay
+        z += vc * dt
+        v[:] = vc
+        return
+    gap = v - vc
+    z += vc * dt + gap * (lag * (1.0 - decay))
+    v[:] = vc + gap * decay
