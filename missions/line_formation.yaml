@@ -21,6 +21,23 @@ target:
   approach_angle: 0deg            # β_d
   reach_radius: 5.0               # r^τ
 
+# Table I gains work at drone scale as they are (they are accelerations per metre of
+# error and per m/s): the leader cruises at k_target/k_damp_target ≈ 6.4 m/s, below
+# max_speed; the 4 m/s² acceleration limit saturates only the strong repulsion.
+# Simulated: formation at ≈ 38 s, target at ≈ 37 s, closest approach 7.3 m, the same
+# with a 0.5 s velocity lag (swarm-ctl simulate; tests/scenarios).
+gains:
+  k_target: 9.0                   # k_l1^t, leader's pull toward the target
+  k_orientation: 0.6              # k_l2^t, pull onto the approach line
+  k_rep1: 80.0                    # k_i1^k, inter-vehicle repulsion
+  k_rep2: 12.0                    # k_i2^k
+  k_node_hold: 3.0                # k_i1^j
+  k_node_advance: 4.0             # k_i2^j
+  k_node_free: 9.0                # k_i3^j
+  k_damp_node: 1.4
+  k_damp_target: 1.4
+  k_damp_rep: 1.4
+
 limits:
   max_speed: 8.0                  # m/s, horizontal
   max_accel: 4.0                  # m/s²
@@ -34,4 +51,4 @@ safety_radius: 2.0                # closer than this is a collision
 
 simulation:
   duration: 120.0
-  dt: 0.02
+  dt: 0.05                        # the flight controller's 20 Hz control period
