@@ -132,7 +132,7 @@ async def run(config: StubConfig, report: Path | None, duration: float | None) -
             f"speed {config.speed:g}x",
             flush=True,
         )
-        while not stop.is_set():
+        while not stop.is_set() and stub.running:
             if duration is not None and stub.sim_time >= duration:
                 break
             with contextlib.suppress(TimeoutError):
@@ -146,7 +146,7 @@ async def run(config: StubConfig, report: Path | None, duration: float | None) -
     )
     if report is not None:
         report.write_text(json.dumps(truth, indent=1))
-    return 0
+    return 1 if stub.crashed else 0
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -148,9 +148,13 @@ def load(path: str | Path) -> MissionInfo:
 
 
 def grid_starts(count: int, spacing: float = 5.0) -> tuple[StartSpec, ...]:
-    """Start positions without a mission: a square grid, ``spacing`` metres apart."""
+    """Start positions without a mission: a square grid, ``spacing`` metres apart.
+
+    System ids are i + 1; MAVLink has only 255 of them, so past 255 vehicles they repeat
+    (each vehicle still has its own port, which is what tells them apart).
+    """
     cols = max(1, int(np.ceil(np.sqrt(count))))
     return tuple(
-        StartSpec(i + 1, float((i % cols) * spacing), float((i // cols) * spacing))
+        StartSpec(i % 255 + 1, float((i % cols) * spacing), float((i // cols) * spacing))
         for i in range(count)
     )

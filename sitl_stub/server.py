@@ -15,7 +15,9 @@ import asyncio
 import contextlib
 import functools
 import math
+import sys
 import time
+import traceback
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -144,12 +146,15 @@ class Stub:
         self.socket_errors = 0
         self.bad_datagrams = 0
         self.last_error = ""
+        self.crashed = ""
         self.datagrams_in = 0
         self.datagrams_out = 0
         self.messages_out = 0
         self._pending_kills = sorted((t, sid) for sid, t in config.faults.kills)
         self._pending_battery = sorted((t, sid) for sid, t in config.faults.battery_fails)
-        self._index = {s.sysid: i for i, s in enumerate(starts)}
+        self._index: dict[int, int] = {}  # sysid → first vehicle index with that id
+        for i, s in enumerate(starts):
+            self._index.setdefault(s.sysid, i)
         self._next_commander = 0.0
         self._kin: dict[int, Kin] = {}
         self._snap: T.Snapshot | None = None
@@ -176,7 +181,7 @@ class Stub:
         """Stop the clock and close every socket."""
         if self._task is not None:
             self._task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
+            with contextlib.suppress(asyncio.CancelledError, Exception):
                 await self._task
             self._task = None
         for ep in self.endpoints:
@@ -189,6 +194,11 @@ class Stub:
 
     async def __aexit__(self, *exc: object) -> None:
         await self.stop()
+
+    @property
+    def running(self) -> bool:
+        """True while the clock runs (False after stop() or an internal error)."""
+        return self._task is not None and not self._task.done()
 
     @property
     def realtime_factor(self) -> float:
@@ -286,7 +296,12 @@ class Stub:
             advance = min((now_wall - last) * self.config.speed, MAX_TICK_ADVANCE)
             last = now_wall
             next_wake = max(next_wake + tick, now_wall)
-            self.step(advance)
+            try:
+                self.step(advance)
+            except Exception:
+                self.crashed = traceback.format_exc()
+                print(f"sitl-stub: internal error, stopping\n{self.crashed}", file=sys.stderr)
+                raise
 
     def step(self, advance: float) -> None:
         """Advance simulated time by ``advance`` seconds and do one tick's work."""

@@ -177,6 +177,14 @@ class Encoder:
             AUTOPILOT_VERSION: self._version,
             GPS_RAW_INT: self._gps_raw,
         }
+        self._lpn = mavlink.MAVLink_local_position_ned_message.unpacker
+        self._att = mavlink.MAVLink_attitude_message.unpacker
+        self._gpi = mavlink.MAVLink_global_position_int_message.unpacker
+        self.fast: dict[int, Callable[[int, Snapshot], bytes]] = {
+            LOCAL_POSITION_NED: self._fast_local_position,
+            ATTITUDE: self._fast_attitude,
+            GLOBAL_POSITION_INT: self._fast_global_position,
+        }
 
     def frame(self, i: int, name_or_id: str | int, fields: dict[str, Any]) -> bytes:
         """Encode one message for vehicle i with its next sequence number."""
@@ -189,7 +197,31 @@ class Encoder:
 
     def build(self, i: int, msgid: int, snap: Snapshot) -> bytes:
         """The current value of stream ``msgid`` for vehicle i."""
+        fast = self.fast.get(msgid)
+        if fast is not None:
+            seq = self.seq[i]
+            self.seq[i] = (seq + 1) & 0xFF
+            cfg = self.vehicles[i].cfg
+            return wire.frame(seq, cfg.sysid, cfg.compid, self.specs[msgid], fast(i, snap))  # type: ignore[arg-type]
         return self.frame(i, msgid, self.builders[msgid](i, snap))
+
+    # Hot streams: payload packed straight in wire order (tests check them against the
+    # generic field-by-name builders above).
+    def _fast_local_position(self, i: int, snap: Snapshot) -> bytes:
+        p, v = snap.pos[i], snap.vel[i]
+        return self._lpn.pack(self._ms(snap), p[0], p[1], p[2], v[0], v[1], v[2])
+
+    def _fast_attitude(self, i: int, snap: Snapshot) -> bytes:
+        return self._att.pack(
+            self._ms(snap), snap.roll[i], snap.pitch[i], snap.yaw[i], 0.0, 0.0, snap.yaw_rate[i]
+        )
+
+    def _fast_global_position(self, i: int, snap: Snapshot) -> bytes:
+        f = self._global_position(i, snap)
+        return self._gpi.pack(
+            f["time_boot_ms"], f["lat"], f["lon"], f["alt"], f["relative_alt"],
+            f["vx"], f["vy"], f["vz"], f["hdg"],
+        )  # fmt: skip
 
     @staticmethod
     def _ms(snap: Snapshot) -> int:

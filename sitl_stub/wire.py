@@ -32,12 +32,28 @@ def x25crc(data: bytes, crc: int = 0xFFFF) -> int:
 class MessageSpec:
     """Everything needed to pack and unpack one message type, taken from pymavlink."""
 
-    __slots__ = ("array_lengths", "cls", "crc_extra", "msgid", "names", "perm", "size", "struct")
+    __slots__ = (
+        "array_lengths",
+        "cls",
+        "crc_extra",
+        "extra",
+        "flat",
+        "id_hi",
+        "id_lo",
+        "msgid",
+        "names",
+        "perm",
+        "size",
+        "struct",
+    )
 
     def __init__(self, cls: Any) -> None:
         self.cls = cls
         self.msgid: int = cls.id
         self.crc_extra: int = cls.crc_extra
+        self.extra = bytes((cls.crc_extra,))
+        self.id_lo: int = cls.id & 0xFFFF
+        self.id_hi: int = cls.id >> 16
         self.struct: struct.Struct = cls.unpacker
         self.size: int = cls.unpacker.size
         self.names: list[str] = list(cls.ordered_fieldnames)
@@ -45,6 +61,8 @@ class MessageSpec:
         self.array_lengths: list[int] = list(cls.array_lengths)
         # Without numeric arrays the wire tuple maps 1:1 to constructor arguments.
         self.perm: list[int] | None = None
+        # Scalars only (no arrays, no strings): values() is one comprehension.
+        self.flat = not any(self.array_lengths)
         if not any(
             a and cls.fieldtypes[cls.fieldnames.index(n)] != "char"
             for n, a in zip(self.names, self.array_lengths, strict=True)
@@ -53,6 +71,9 @@ class MessageSpec:
 
     def values(self, fields: dict[str, Any]) -> list[Any]:
         """Flatten named fields into struct order (arrays expanded, missing fields zero)."""
+        if self.flat:
+            get = fields.get
+            return [get(n, 0) for n in self.names]
         out: list[Any] = []
         for name, alen in zip(self.names, self.array_lengths, strict=True):
             value = fields.get(name, 0)
@@ -91,11 +112,8 @@ def spec_of(cls: Any) -> MessageSpec:
 def frame(seq: int, sysid: int, compid: int, ms: MessageSpec, payload: bytes) -> bytes:
     """One MAVLink 2 frame around an already packed payload (trailing zeros truncated)."""
     body = payload.rstrip(b"\0") or b"\0"
-    msgid = ms.msgid
-    header = _HEADER.pack(
-        STX_V2, len(body), 0, 0, seq & 0xFF, sysid, compid, msgid & 0xFFFF, msgid >> 16
-    )
-    crc = x25crc(bytes((ms.crc_extra,)), x25crc(header[1:] + body))
+    header = _HEADER.pack(STX_V2, len(body), 0, 0, seq & 0xFF, sysid, compid, ms.id_lo, ms.id_hi)
+    crc = _REV16[binascii.crc_hqx((header[1:] + body + ms.extra).translate(_REV8), 0xFFFF)]
     return header + body + crc.to_bytes(2, "little")
 
 

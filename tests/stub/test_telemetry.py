@@ -136,3 +136,33 @@ def test_geo_round_trip() -> None:
     n, e, d = home.ned_to(p)
     assert (n, e, d) == pytest.approx((123.4, -56.7, -10.0), abs=1e-6)
     assert math.isclose(p.alt, 498.0)
+
+
+def test_fast_builders_match_generic_ones() -> None:
+    """The hot-path packers produce exactly what the by-name builders describe."""
+    import numpy as np
+
+    from sitl_stub import telemetry as T
+    from sitl_stub.geo import PX4_DEFAULT_HOME
+    from sitl_stub.vehicle import Vehicle, VehicleConfig
+
+    v = Vehicle(VehicleConfig(7))
+    enc = T.Encoder([v], [PX4_DEFAULT_HOME.offset(10.0, -5.0)])
+    rng = np.random.default_rng(0)
+    snap = T.Snapshot(
+        12.345,
+        [list(rng.normal(size=3) * 50)],
+        [list(rng.normal(size=3))],
+        [[0.1, 0.2, 0.3]],
+        [2.5],
+        [0.3],
+        [0.05],
+        [-0.07],
+    )
+    mav = mavlink.MAVLink(None)
+    for msgid, fast in enc.fast.items():
+        got = mav.decode(bytearray(enc.build(0, msgid, snap)))
+        want = enc.builders[msgid](0, snap)
+        for name, value in want.items():
+            assert getattr(got, name) == pytest.approx(value, rel=1e-6, abs=1e-6), name
+        assert got.get_srcSystem() == 7 and fast is not None
