@@ -53,6 +53,8 @@ def repulsion(
 
     Every entry of ``z`` is a source (a dropped vehicle still physically exists); only
     ``receivers`` (all if None) get a force — eq. 21: not the leader, not dropped.
+    ``params.repulsion_damping`` = "radial" damps only the closing component of the
+    relative velocity (see :class:`~swarm_ctl.control.params.ControlParams`).
     Returns None when no pair is within r_r (the common case in formation: the
     caller then skips the term). Positions must be finite. Dense pairwise math up to
     :data:`DENSE_MAX` vehicles, a k-d tree above, so the cost stays O(N log N + pairs).
@@ -91,9 +93,18 @@ def _repulsion_dense(
     if not np.count_nonzero(within):
         return None
     coef = magnitude(dist, rr, params.k_rep1, params.k_rep2) / dist * within
-    damp = within * (v[:, None] - v)
+    damp: ComplexArray = within * (v[:, None] - v)
+    if params.repulsion_damping == "radial":
+        damp = _radial_part(damp, diff, dist)
     result: ComplexArray = (coef * diff - params.k_damp_rep * damp).sum(axis=1)
     return result
+
+
+def _radial_part(dv: ComplexArray, diff: ComplexArray, dist: FloatArray) -> ComplexArray:
+    """The component of relative velocities dv along the unit vectors diff/dist."""
+    unit = diff / dist
+    radial: ComplexArray = (dv * unit.conj()).real * unit
+    return radial
 
 
 def _repulsion_tree(z: ComplexArray, v: ComplexArray, params: ControlParams) -> ComplexArray | None:
@@ -106,7 +117,10 @@ def _repulsion_tree(z: ComplexArray, v: ComplexArray, params: ControlParams) -> 
     diff = z[i] - z[j]
     dist = np.maximum(np.abs(diff), MIN_DIST_FRACTION * rr)
     f = magnitude(dist, rr, params.k_rep1, params.k_rep2) / dist * diff
-    f -= params.k_damp_rep * (v[i] - v[j])  # force on i; the opposite acts on j
+    dv = v[i] - v[j]
+    if params.repulsion_damping == "radial":
+        dv = _radial_part(dv, diff, dist)
+    f -= params.k_damp_rep * dv  # force on i; the opposite acts on j
     fx = np.bincount(i, f.real, n) - np.bincount(j, f.real, n)
     fy = np.bincount(i, f.imag, n) - np.bincount(j, f.imag, n)
     result: ComplexArray = fx + 1j * fy

@@ -207,6 +207,11 @@ class Controller:
 
     def __init__(self, params: ControlParams) -> None:
         leader_node_index(params.shape, 1)  # validates the shape early
+        if params.repulsion_damping not in ("relative", "radial"):
+            raise ValueError(
+                f"repulsion_damping must be 'relative' or 'radial', "
+                f"not {params.repulsion_damping!r}"
+            )
         self.params = params
         self.obstacles = ObstacleSet(params.obstacles)
         self._offsets: dict[int, FloatArray] = {}

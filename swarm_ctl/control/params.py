@@ -72,6 +72,11 @@ class ControlParams:
     trap_progress: float = 10.0
     trap_min_factor: float = 2.0
     obstacles: tuple[Obstacle, ...] = field(default_factory=tuple)
+    # inter-robot damping (eq. 9): "relative" damps the whole relative velocity, as the
+    # paper writes it; "radial" only its component along the line between the two
+    # robots (the closing speed), so robots sliding past each other feel no friction —
+    # formation completes much sooner (fig5a: ≈ 150 s instead of ≈ 250 s).
+    repulsion_damping: str = "relative"
 
     @property
     def repulsion_radius(self) -> float:

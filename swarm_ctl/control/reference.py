@@ -135,8 +135,13 @@ def reference_law(
                 dist = _norm(rel)
                 if dist <= rr:
                     mag = _radial(dist, rr, params.k_rep1, params.k_rep2)
-                    fx += mag * rel[0] / dist - params.k_damp_rep * (vel[i][0] - vel[k][0])
-                    fy += mag * rel[1] / dist - params.k_damp_rep * (vel[i][1] - vel[k][1])
+                    dvx, dvy = vel[i][0] - vel[k][0], vel[i][1] - vel[k][1]
+                    if params.repulsion_damping == "radial":
+                        ux, uy = rel[0] / dist, rel[1] / dist
+                        closing = dvx * ux + dvy * uy
+                        dvx, dvy = closing * ux, closing * uy
+                    fx += mag * rel[0] / dist - params.k_damp_rep * dvx
+                    fy += mag * rel[1] / dist - params.k_damp_rep * dvy
         for obstacle in params.obstacles:
             dist, (nx, ny) = _closest_on_obstacle(pos[i], obstacle)
             if dist <= rb:

@@ -18,7 +18,7 @@ def params(
     target: tuple[float, float] = (700.0, 350.0),
     approach_deg: float = 0.0,
     obstacles: tuple[Obstacle, ...] = (),
-    **overrides: float,
+    **overrides: float | str,
 ) -> ControlParams:
     """Table I parameters (d = 60, λ = 0.5, r^τ = r^β = 25) unless overridden."""
     return ControlParams(
@@ -30,7 +30,7 @@ def params(
         approach_angle=math.radians(approach_deg),
         reach_radius=25.0,
         obstacles=obstacles,
-        **overrides,
+        **overrides,  # type: ignore[arg-type]
     )
 
 

@@ -137,3 +137,21 @@ def test_signs_of_every_field() -> None:
     assert rep[0].imag < 0
     normal = complex(0, -1)
     assert (normal.conjugate() * rot[0]).imag < 0  # cross(n, rot) < 0 → clockwise
+
+
+def test_radial_damping_ignores_sliding_and_damps_closing() -> None:
+    import dataclasses
+
+    p = dataclasses.replace(params(), repulsion_damping="radial")
+    z = to_complex(xy((0, 0), (30, 0)))
+    sliding = to_complex(xy((0, 1), (0, 0)))  # robot 0 moves across the pair's line
+    f = F.repulsion(z, sliding, None, p)
+    assert f is not None
+    assert f[0] == pytest.approx(complex(-354.0014690, 0.0), abs=1e-6)  # no damping
+    closing = to_complex(xy((2, 1), (0, 0)))  # closes at 2 m/s, slides at 1 m/s
+    f = F.repulsion(z, closing, None, p)
+    assert f is not None
+    assert f[0] == pytest.approx(complex(-354.0014690 - 1.4 * 2, 0.0), abs=1e-6)
+    # the tree path agrees
+    ft = F._repulsion_tree(z, closing, p)
+    assert ft is not None and ft == pytest.approx(f)

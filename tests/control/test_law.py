@@ -125,7 +125,8 @@ def _random_states(
 def test_vectorised_step_matches_the_per_vehicle_loop(shape: str, seed: int) -> None:
     n = 7 + 9 * (seed % 4)  # 7 … 34: dense path; and one k-d tree size below
     pos, vel, active, obs = _random_states(seed, n, obstacles=seed % 2 == 0)
-    p = params(shape=shape, target=(700.0, 350.0), obstacles=obs)
+    damping = "radial" if seed % 3 == 0 else "relative"
+    p = params(shape=shape, target=(700.0, 350.0), obstacles=obs, repulsion_damping=damping)
     ctrl = Controller(p)
     res, _ = ctrl.step(ctrl.initial_memory(), pos, vel, active, 0.0)
     ref = reference_law(
@@ -134,9 +135,10 @@ def test_vectorised_step_matches_the_per_vehicle_loop(shape: str, seed: int) -> 
     np.testing.assert_allclose(res.u, np.array(ref), rtol=1e-7, atol=1e-7)
 
 
-def test_vectorised_step_matches_the_loop_on_the_tree_path() -> None:
+@pytest.mark.parametrize("damping", ["relative", "radial"])
+def test_vectorised_step_matches_the_loop_on_the_tree_path(damping: str) -> None:
     pos, vel, active, obs = _random_states(99, 120, obstacles=True)
-    p = params(target=(700.0, 350.0), obstacles=obs)
+    p = params(target=(700.0, 350.0), obstacles=obs, repulsion_damping=damping)
     ctrl = Controller(p)
     res, _ = ctrl.step(ctrl.initial_memory(), pos, vel, active, 0.0)
     ref = reference_law(
@@ -145,6 +147,8 @@ def test_vectorised_step_matches_the_loop_on_the_tree_path() -> None:
     np.testing.assert_allclose(res.u, np.array(ref), rtol=1e-7, atol=1e-7)
 
 
-def test_bad_shape_is_rejected_early() -> None:
+def test_bad_shape_or_damping_is_rejected_early() -> None:
     with pytest.raises(ValueError, match="unknown formation shape"):
         Controller(params(shape="vee"))
+    with pytest.raises(ValueError, match="repulsion_damping"):
+        Controller(params(repulsion_damping="sticky"))
