@@ -18,8 +18,12 @@ damping on a lagged measurement adds that lag inside the damping loop. For the n
 attraction (k1 = 3, kv = 1.4) the 1-D loop ẍ = −k x − kv ẋ becomes
 τ s³ + s² + kv s + k with measured damping, which Routh–Hurwitz says is unstable as
 soon as τ > kv/k ≈ 0.47 s; with commanded damping it is τ s³ + (1 + τ kv) s² + kv s + k,
-stable up to τ ≈ 1.6 s. Positions are always the measured ones (the obstacles and the
-other robots are real).
+stable while τ < kv/(k − kv²) ≈ 1.35 s. Positions are always the measured ones (the
+obstacles and the other robots are real). The stiff repulsion contact (k_rep2 = 12)
+is underdamped under lag either way, but it only acts during brief encounters: the
+lagged scenario test (τ = 0.4 s) forms, settles and never collides, while damping on
+the measured velocity leaves the paper missions in a limit cycle (≈ 10 m/s) at
+τ = 0.3–0.6 s.
 """
 
 from __future__ import annotations
