@@ -76,6 +76,17 @@ class Fleet:
         self.max_up[i] = g.max_up
         self.max_down[i] = g.max_down
 
+    def set_guidances(self, idx: list[int], gs: list[Guidance]) -> None:
+        """Install several vehicles' guidance at once (one array assignment per field)."""
+        self.g_pos[idx] = [g.pos for g in gs]
+        self.g_vel[idx] = [g.vel for g in gs]
+        self.g_acc[idx] = [g.acc for g in gs]
+        self.g_yaw[idx] = [g.yaw for g in gs]
+        self.g_yaw_rate[idx] = [g.yaw_rate for g in gs]
+        self.max_xy[idx] = [g.max_xy for g in gs]
+        self.max_up[idx] = [g.max_up for g in gs]
+        self.max_down[idx] = [g.max_down for g in gs]
+
     def on_ground(self) -> np.ndarray:
         """Vehicles touching the ground."""
         return self.pos[:, 2] >= -GROUND_EPS

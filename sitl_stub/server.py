@@ -157,6 +157,8 @@ class Stub:
             self._index.setdefault(s.sysid, i)
         self._next_commander = 0.0
         self._kin: dict[int, Kin] = {}
+        self._dirty: set[int] = set()
+        self._link_faults = False
         self._snap: T.Snapshot | None = None
         self._task: asyncio.Task[None] | None = None
         self._wall_start = 0.0
@@ -229,6 +231,7 @@ class Stub:
     def set_link_drop(self, sysid: int, up: float | None = None, down: float | None = None) -> None:
         """Extra loss on one vehicle's link, per direction (1.0 = that direction is dead)."""
         i = self._index[sysid]
+        self._link_faults = True
         if up is not None:
             self.drop_up[i] = up
         if down is not None:
@@ -306,6 +309,7 @@ class Stub:
     def step(self, advance: float) -> None:
         """Advance simulated time by ``advance`` seconds and do one tick's work."""
         steps = max(1, math.ceil(advance / PHYSICS_DT - 1e-9))
+        self._flush_guidance()
         for _ in range(steps):
             self.fleet.step(advance / steps)
         self.sim_time += advance
@@ -313,6 +317,7 @@ class Stub:
         self._scheduled_faults()
         if self.sim_time >= self._next_commander:
             self._commanders(COMMANDER_PERIOD)
+            self._flush_guidance()
             self._next_commander += COMMANDER_PERIOD
             if self._next_commander < self.sim_time:
                 self._next_commander = self.sim_time + COMMANDER_PERIOD
@@ -360,10 +365,18 @@ class Stub:
             self._sync(i, v)
 
     def _sync(self, i: int, v: Vehicle) -> None:
+        """Note a changed guidance (installed in the arrays once per tick) and arming."""
         if v.guidance_dirty:
-            self.fleet.set_guidance(i, v.guidance)
+            self._dirty.add(i)
             v.guidance_dirty = False
-        self.fleet.armed[i] = v.armed
+        if self.fleet.armed[i] != v.armed:
+            self.fleet.armed[i] = v.armed
+
+    def _flush_guidance(self) -> None:
+        if self._dirty:
+            idx = sorted(self._dirty)
+            self._dirty.clear()
+            self.fleet.set_guidances(idx, [self.vehicles[i].guidance for i in idx])
 
     def _telemetry(self) -> None:
         snap = self._snap
@@ -399,6 +412,15 @@ class Stub:
     def _send(self, i: int, frames: list[bytes]) -> None:
         """Bundle frames into datagrams (≤ MAX_DATAGRAM) and send them to the partner."""
         self.messages_out += len(frames)
+        if len(frames) < 8 and self._no_faults():
+            transport = self.endpoints[i].transport
+            if transport is not None and not self.killed[i]:
+                try:
+                    transport.sendto(b"".join(frames), self.partners[i])
+                    self.datagrams_out += 1
+                except OSError:
+                    self.socket_errors += 1
+            return
         chunk: list[bytes] = []
         size = 0
         for f in frames:
@@ -409,6 +431,10 @@ class Stub:
             size += len(f)
         if chunk:
             self._sendto(i, b"".join(chunk))
+
+    def _no_faults(self) -> bool:
+        f = self.config.faults
+        return f.drop <= 0.0 and f.latency <= 0.0 and not self._link_faults
 
     def _sendto(self, i: int, data: bytes) -> None:
         if self.links.drop() or self.links.drop_with(self.drop_down[i]):

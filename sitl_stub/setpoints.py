@@ -23,6 +23,10 @@ IGNORE_POS = IGNORE_X | IGNORE_Y | IGNORE_Z
 IGNORE_VEL = IGNORE_VX | IGNORE_VY | IGNORE_VZ
 IGNORE_ACC = IGNORE_AX | IGNORE_AY | IGNORE_AZ
 
+_POS_BITS = (IGNORE_X, IGNORE_Y, IGNORE_Z)
+_VEL_BITS = (IGNORE_VX, IGNORE_VY, IGNORE_VZ)
+_ACC_BITS = (IGNORE_AX, IGNORE_AY, IGNORE_AZ)
+
 FRAME_LOCAL_NED = 1
 FRAME_BODY_NED = 8
 
@@ -49,11 +53,13 @@ class Dropped:
 
 def _pick(mask: int, bits: tuple[int, int, int], values: Vec3) -> Vec3:
     """Fields whose ignore bit is clear and whose value is finite; the rest NaN."""
-    a, b, c = (
-        v if not mask & bit and math.isfinite(v) else NAN
-        for bit, v in zip(bits, values, strict=True)
+    isfinite = math.isfinite
+    a, b, c = values
+    return (
+        a if not mask & bits[0] and isfinite(a) else NAN,
+        b if not mask & bits[1] and isfinite(b) else NAN,
+        c if not mask & bits[2] and isfinite(c) else NAN,
     )
-    return (a, b, c)
 
 
 def _rotate(yaw: float, v: Vec3) -> Vec3:
@@ -67,7 +73,8 @@ def _rotate(yaw: float, v: Vec3) -> Vec3:
 
 
 def _any(v: Vec3) -> bool:
-    return not all(math.isnan(x) for x in v)
+    """At least one component controlled (NaN != NaN)."""
+    return v[0] == v[0] or v[1] == v[1] or v[2] == v[2]
 
 
 def parse(msg: Any, sysid: int, compid: int, yaw_now: float) -> Setpoint | Dropped:
@@ -78,9 +85,9 @@ def parse(msg: Any, sysid: int, compid: int, yaw_now: float) -> Setpoint | Dropp
     if frame not in (FRAME_LOCAL_NED, FRAME_BODY_NED):
         return Dropped(f"unsupported frame {frame}")
     mask = msg.type_mask
-    pos = _pick(mask, (IGNORE_X, IGNORE_Y, IGNORE_Z), (msg.x, msg.y, msg.z))
-    vel = _pick(mask, (IGNORE_VX, IGNORE_VY, IGNORE_VZ), (msg.vx, msg.vy, msg.vz))
-    acc = _pick(mask, (IGNORE_AX, IGNORE_AY, IGNORE_AZ), (msg.afx, msg.afy, msg.afz))
+    pos = _pick(mask, _POS_BITS, (msg.x, msg.y, msg.z))
+    vel = _pick(mask, _VEL_BITS, (msg.vx, msg.vy, msg.vz))
+    acc = _pick(mask, _ACC_BITS, (msg.afx, msg.afy, msg.afz))
     if frame == FRAME_BODY_NED:
         pos = (NAN, NAN, NAN)
         vel = _rotate(yaw_now, vel)
