@@ -19,12 +19,12 @@ formation:
 target:
   position: [210, 120]
   approach_angle: 0deg            # β_d
-  reach_radius: 5.0               # r^τ
+  reach_radius: 10.0              # r^τ: inside it the pull fades linearly (well damped at 10 m)
 
 # Table I gains work at drone scale as they are (they are accelerations per metre of
 # error and per m/s): the leader cruises at k_target/k_damp_target ≈ 6.4 m/s, below
 # max_speed; the 4 m/s² acceleration limit saturates only the strong repulsion.
-# Simulated: formation at ≈ 38 s, target at ≈ 37 s, closest approach 7.3 m, the same
+# Simulated: formation at ≈ 41 s, target at ≈ 36 s, closest approach 7.3 m, the same
 # with a 0.5 s velocity lag (swarm-ctl simulate; tests/scenarios).
 gains:
   k_target: 9.0                   # k_l1^t, leader's pull toward the target
@@ -44,7 +44,7 @@ limits:
 
 flight:
   altitude: 15.0                  # m above home
-  hold_time: 5.0                  # s holding the formation at the target
+  hold_time: 10.0                 # s holding the formation at the target
   end_action: land                # land | rtl
 
 safety_radius: 2.0                # closer than this is a collision
