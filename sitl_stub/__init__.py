@@ -1,10 +1,31 @@
 """sitl_stub: MAVLink point-mass vehicles that behave like PX4 SITL toward a ground station.
 
-In-process use::
+Modules, one idea each:
+
+- ``modes``        PX4 custom_mode / base_mode encoding
+- ``params``       the PX4 parameters used, defaults, bytewise INT32 encoding
+- ``setpoints``    SET_POSITION_TARGET_LOCAL_NED target / frame / type_mask rules
+- ``vehicle``      the commander as a pure state machine (messages + time in, replies out)
+- ``dynamics``     point masses for all vehicles at once (numpy)
+- ``telemetry``    stream rates (PX4 onboard profile), scheduler, message builders
+- ``wire``         MAVLink 2 framing with a fast CRC (pymavlink supplies definitions)
+- ``geo``          local metres <-> lat/lon (flat earth about the home point)
+- ``mission_file`` the few mission keys the stub reads
+- ``collisions``   ground-truth contacts between vehicles and with obstacles
+- ``faults``       loss, latency, kill, battery failure
+- ``server``       the asyncio UDP endpoints and the simulated clock (``Stub``)
+- ``cli``          ``sitl-stub`` / ``python -m sitl_stub``
+
+In-process use (tests)::
 
     async with Stub(StubConfig(vehicles=2, base_port=port, speed=5)) as stub:
-        stub.kill(2); stub.fail_battery(1); stub.set_drop(0.1)
-        stub.truth()   # ground truth (positions, modes, collisions)
+        stub.kill(2)                 # vehicle 2 goes silent (keeps flying its failsafes)
+        stub.fail_battery(1)         # battery failure: warnings, COM_LOW_BAT_ACT
+        stub.set_drop(0.1)           # 10 % loss each way, all links
+        stub.set_link_drop(1, up=1)  # vehicle 1's uplink dies
+        stub.set_latency(0.05)       # 50 ms (wall) each way
+        stub.truth()                 # ground truth, the --report schema
+        stub.position_world(1)       # (east, north, up) in the mission frame
 """
 
 from .faults import FaultPlan

@@ -247,7 +247,24 @@ class Stub:
         return float(w[0]), float(w[1]), float(w[2])
 
     def truth(self) -> dict[str, Any]:
-        """Ground truth for tests and the --report file."""
+        """Ground truth for tests and the ``--report`` JSON file.
+
+        Schema (distances in metres, times in simulated seconds)::
+
+            sim_time, speed, realtime_factor      float
+            home {lat, lon, alt}                  the mission home (frame anchor)
+            safety_radius                         collision threshold
+            vehicles[]:
+              sysid, index, target_port (base+i), local_port (bound), start [x, y]
+              position [east, north, up]          mission frame, from home
+              local_ned [n, e, d], velocity_ned   vehicle frame (origin = its start)
+              armed, mode ("OFFBOARD", "AUTO.LOITER", ...), killed, battery (0..1)
+              setpoints_dropped                   setpoints that failed PX4's rules
+              log [{t, event}]                    modes, arming, failsafes, faults
+            collisions[]: {kind "vehicle"|"obstacle", a sysid, b sysid|obstacle index,
+                           t_start, t_end (null while in contact), min_distance}
+            datagrams {in, out, messages_out, dropped_by_fault, handler_errors, last_error}
+        """
         world = self.collisions.world(self.fleet.pos)
         vehicles = []
         for i, v in enumerate(self.vehicles):
@@ -471,6 +488,8 @@ class Stub:
         if not self.latched[i]:
             self.latched[i] = True
             self.partners[i] = (str(addr[0]), int(addr[1]))
+            # Tell the new partner where the local frame is anchored.
+            self._apply(i, [SendNow(T.GPS_GLOBAL_ORIGIN), SendNow(T.HOME_POSITION)])
         v = self.vehicles[i]
         try:
             for inc in parse_datagram(data, HANDLED):

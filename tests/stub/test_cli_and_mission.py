@@ -204,3 +204,21 @@ async def test_many_ports_past_nine(base_port: int) -> None:
         assert hb._src == (12, 1)
         await until(lambda: stub.sim_time > 0.1)
         gcs.close()
+
+
+def test_cli_arguments_build_the_config(tmp_path: Path) -> None:
+    from sitl_stub import telemetry
+    from sitl_stub.cli import _parser, config_from_args
+
+    args = _parser().parse_args(
+        ["--mission", str(REPO / "missions" / "line_formation.yaml"), "--vehicles", "3",
+         "--rate", "LOCAL_POSITION_NED=20", "--param", "COM_OBL_RC_ACT=4", "--drop", "0.1",
+         "--latency", "0.02", "--kill", "2@30", "--battery-fail", "1@12.5", "--home",
+         "47.0,8.0,400", "--rates", "light"]
+    )  # fmt: skip
+    cfg = config_from_args(args)
+    assert len(cfg.starts()) == 3 and cfg.origin_home().alt == 400.0
+    assert cfg.rate_overrides == {telemetry.LOCAL_POSITION_NED: 20.0}
+    assert cfg.params == {"COM_OBL_RC_ACT": 4.0} and cfg.rates == "light"
+    assert cfg.faults.kills == [(2, 30.0)] and cfg.faults.battery_fails == [(1, 12.5)]
+    assert (cfg.faults.drop, cfg.faults.latency) == (0.1, 0.02)
