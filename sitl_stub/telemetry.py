@@ -355,7 +355,7 @@ class Encoder:
             "energy_consumed": -1,
             "battery_remaining": round(v.battery * 100),
             "time_remaining": int(v.battery * 1200),
-            "charge_state": min(v.battery_level() + 1, 6) if not v.battery_failed else 6,
+            "charge_state": 5 if v.battery_failed else min(v.battery_level() + 1, 4),
             "voltages_ext": [0, 0, 0, 0],
             "mode": 0,
             "fault_bitmask": 1 << 7 if v.battery_failed else 0,  # MAV_BATTERY_FAULT_CELL_FAIL

@@ -120,7 +120,8 @@ async def test_collision_recorded_in_flight(base_port: int) -> None:
         gcs.close()
 
 
-def test_cli_ready_line_sigterm_and_report(tmp_path: Path) -> None:
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_cli_ready_line_signal_and_report(tmp_path: Path, sig: int) -> None:
     base = free_base_port(5)
     report = tmp_path / "report.json"
     mission = REPO / "missions" / "line_formation.yaml"
@@ -165,7 +166,7 @@ def test_cli_ready_line_sigterm_and_report(tmp_path: Path) -> None:
                 except TimeoutError:
                     break
             assert heard > 0 and time.monotonic() < deadline
-        proc.send_signal(signal.SIGTERM)
+        proc.send_signal(sig)
         out, err = proc.communicate(timeout=10)
     finally:
         if proc.poll() is None:

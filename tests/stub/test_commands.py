@@ -179,3 +179,19 @@ async def test_auto_disarm_after_arming_without_takeoff(base_port: int) -> None:
         assert 9.5 <= stub.sim_time - t_arm <= 12.0
         assert "preflight" in stub.vehicles[0].log[-1].event
         gcs.close()
+
+
+async def test_takeoff_refused_in_air_outside_takeoff(stub_and_gcs: tuple[Stub, Gcs]) -> None:
+    stub, gcs = stub_and_gcs
+    await take_off(stub, gcs)
+    since = gcs.mark()
+    assert (await gcs.command(TAKEOFF, 0, 0, 0, 0, 0, 0, NAN)).result == TEMP_REJECTED
+    assert "Takeoff denied" in (await gcs.wait_type("STATUSTEXT", since=since)).text
+
+
+async def test_takeoff_to_param7_amsl_altitude(stub_and_gcs: tuple[Stub, Gcs]) -> None:
+    stub, gcs = stub_and_gcs
+    assert (await gcs.command(ARM, 1)).result == ACCEPTED
+    assert (await gcs.command(TAKEOFF, 0, 0, 0, 0, 0, 0, 488.0 + 6.0)).result == ACCEPTED
+    await until(lambda: stub.vehicles[0].mode == Mode.LOITER and stub.vehicles[0].in_air)
+    await until(lambda: abs(stub.fleet.pos[0, 2] + 6.0) < 0.1)
