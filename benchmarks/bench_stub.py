@@ -83,7 +83,7 @@ HEADER = (
 def free_range(count: int) -> int:
     rng = random.Random()
     for _ in range(100):
-        base = rng.randrange(20000, 60000 - count)
+        base = rng.randrange(10000, 32000 - count)  # below the ephemeral range (32768+)
         socks = []
         try:
             for p in range(base, base + count):
@@ -178,8 +178,8 @@ def requested_rate(profile: str, n: int) -> float:
 
 
 def run_one(profile: str, n: int, window: float, gcs_load: bool) -> Result:
-    base = free_range(n)
-    stub_base = free_range(n)
+    base = free_range(2 * n)  # n listening ports for the "GCS", then n for the stub
+    stub_base = base + n
     sinks = Sinks(base, n)
     report = Path(tempfile.mkstemp(suffix=".json")[1])
     cmd = [

@@ -25,7 +25,7 @@ def free_base_port(count: int) -> int:
     """A base port such that base .. base+count-1 are free UDP ports on this host."""
     rng = random.Random()
     for _ in range(200):
-        base = rng.randrange(20000, 60000 - count)
+        base = rng.randrange(10000, 32000 - count)  # below the ephemeral range (32768+)
         socks = []
         try:
             for p in range(base, base + count):
