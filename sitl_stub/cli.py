@@ -72,6 +72,14 @@ def _parser() -> argparse.ArgumentParser:
         metavar="ID@T",
         help="vehicle ID's battery fails at simulated time T",
     )
+    p.add_argument(
+        "--tick",
+        type=float,
+        default=0.01,
+        help="wall seconds per tick; no stream goes faster than one message per "
+        "tick, so at --speed S a 100 Hz stream runs at 100/S Hz of sim time "
+        "unless the tick is shortened",
+    )
     p.add_argument("--report", type=Path, default=None, help="write a JSON summary on exit")
     p.add_argument(
         "--duration", type=float, default=None, help="stop after this many simulated seconds"
@@ -97,6 +105,10 @@ def config_from_args(args: argparse.Namespace) -> StubConfig:
             mission = load(args.mission)
         except MissionError as exc:
             raise SystemExit(f"sitl-stub: {exc}") from exc
+    if not 0.0005 <= args.tick <= 1.0:
+        raise SystemExit("sitl-stub: --tick must be between 0.0005 and 1 s")
+    if args.speed <= 0:
+        raise SystemExit("sitl-stub: --speed must be > 0")
     if args.vehicles is None and mission is None:
         raise SystemExit("sitl-stub: give --vehicles N or --mission FILE")
     try:
@@ -116,6 +128,7 @@ def config_from_args(args: argparse.Namespace) -> StubConfig:
         rate_overrides=rates,
         params=dict(_pairs(args.param, "param")),
         faults=faults,
+        tick=args.tick,
     )
 
 

@@ -58,7 +58,7 @@ class StubConfig:
     rate_overrides: dict[int, float] = field(default_factory=dict)
     params: dict[str, float] = field(default_factory=dict)
     faults: FaultPlan = field(default_factory=FaultPlan)
-    tick: float = 0.01  # wall seconds between ticks
+    tick: float = 0.01  # wall seconds between ticks (caps every stream at one per tick)
     target_host: str = "127.0.0.1"
 
     def starts(self) -> tuple[StartSpec, ...]:

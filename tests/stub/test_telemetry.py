@@ -166,3 +166,19 @@ def test_fast_builders_match_generic_ones() -> None:
         for name, value in want.items():
             assert getattr(got, name) == pytest.approx(value, rel=1e-6, abs=1e-6), name
         assert got.get_srcSystem() == 7 and fast is not None
+
+
+async def test_rates_are_simulated_time_rates(base_port: int) -> None:
+    """At --speed 5 a 10 Hz stream is 10 Hz of simulated time (50 Hz wall); 100 Hz streams
+    are capped at one per tick, so a 2 ms tick keeps them at 100 Hz of simulated time."""
+    cfg = StubConfig(vehicles=1, base_port=base_port, speed=5.0, tick=0.002)
+    async with Stub(cfg) as stub:
+        gcs = await open_gcs(base_port)
+        since = gcs.mark()
+        start = stub.sim_time
+        await until(lambda: stub.sim_time - start > 3.0)
+        assert stream_period(gcs, "POSITION_TARGET_LOCAL_NED", since) == pytest.approx(
+            0.1, rel=0.05
+        )
+        assert stream_period(gcs, "LOCAL_POSITION_NED", since) == pytest.approx(0.01, rel=0.25)
+        gcs.close()
