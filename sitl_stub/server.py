@@ -30,7 +30,8 @@ from .faults import FaultPlan, LinkFaults
 from .geo import PX4_DEFAULT_HOME, GeoPoint
 from .mission_file import MissionInfo, StartSpec, grid_starts
 from .params import ParamStore
-from .vehicle import Kin, Out, SendNow, SetInterval, Vehicle, VehicleConfig
+from .signing import UNSIGNED_ALLOWED, Signing
+from .vehicle import Kin, Out, SendNow, SetInterval, SetSigning, Vehicle, VehicleConfig
 from .wire import parse_datagram, spec
 
 MAX_DATAGRAM = 1400
@@ -38,9 +39,11 @@ COMMANDER_PERIOD = 0.05  # simulated s between commander updates
 PHYSICS_DT = 0.01  # simulated s per physics substep
 MAX_TICK_ADVANCE = 0.25  # simulated s per tick at most; if the host lags, time slows
 HANDLED = frozenset(
-    spec_id for spec_id in (0, 11, 20, 21, 23, 69, 75, 76, 84, 111) if spec(spec_id) is not None
+    spec_id
+    for spec_id in (0, 11, 20, 21, 23, 69, 75, 76, 84, 111, 256)
+    if spec(spec_id) is not None
 )  # HEARTBEAT SET_MODE PARAM_REQUEST_READ/LIST PARAM_SET MANUAL_CONTROL COMMAND_INT/LONG
-#   SET_POSITION_TARGET_LOCAL_NED TIMESYNC
+#   SET_POSITION_TARGET_LOCAL_NED TIMESYNC SETUP_SIGNING
 
 
 @dataclass
@@ -145,6 +148,7 @@ class Stub:
         self.sim_time = 0.0
         self.socket_errors = 0
         self.bad_datagrams = 0
+        self.unsigned_dropped = 0
         self.last_error = ""
         self.crashed = ""
         self.datagrams_in = 0
@@ -300,6 +304,7 @@ class Stub:
                 "messages_out": self.messages_out,
                 "dropped_by_fault": self.links.dropped,
                 "handler_errors": self.bad_datagrams,
+                "rejected_unsigned_or_bad_signature": self.unsigned_dropped,
                 "last_error": self.last_error,
             },
         }
@@ -330,6 +335,7 @@ class Stub:
         for _ in range(steps):
             self.fleet.step(advance / steps)
         self.sim_time += advance
+        self.encoder.now = self.sim_time
         self._snapshot()
         self._scheduled_faults()
         if self.sim_time >= self._next_commander:
@@ -423,6 +429,11 @@ class Stub:
             elif isinstance(a, SendNow):
                 assert self._snap is not None
                 frames.append(self.encoder.build(i, a.msgid, self._snap))
+            elif isinstance(a, SetSigning):
+                key = a.key if any(a.key) else None
+                self.encoder.signing[i] = (
+                    Signing(key, a.initial_timestamp, self.sim_time) if key else None
+                )
         if frames and not self.killed[i]:
             self._send(i, frames)
 
@@ -491,8 +502,16 @@ class Stub:
             # Tell the new partner where the local frame is anchored.
             self._apply(i, [SendNow(T.GPS_GLOBAL_ORIGIN), SendNow(T.HOME_POSITION)])
         v = self.vehicles[i]
+        signing = self.encoder.signing[i]
         try:
             for inc in parse_datagram(data, HANDLED):
+                if (
+                    signing is not None
+                    and inc.msgid not in UNSIGNED_ALLOWED
+                    and not (inc.signed and signing.check(inc.raw, inc.src_sys, inc.src_comp))
+                ):
+                    self.unsigned_dropped += 1
+                    continue
                 actions = v.handle(inc.msg, (inc.src_sys, inc.src_comp), self.sim_time, self.kin(i))
                 if actions:
                     self._apply(i, actions)

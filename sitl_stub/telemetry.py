@@ -18,6 +18,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from . import wire
+from .signing import Signing
 
 if TYPE_CHECKING:
     from .geo import GeoPoint
@@ -159,6 +160,8 @@ class Encoder:
         self.vehicles = vehicles
         self.origins = origins
         self.seq = [0] * len(vehicles)
+        self.signing: list[Signing | None] = [None] * len(vehicles)
+        self.now = 0.0  # simulated time, for signature timestamps
         self.specs = {m: wire.spec(m) for m in (*ONBOARD_RATES, *REQUESTABLE)}
         self.builders: dict[int, Callable[[int, Snapshot], dict[str, Any]]] = {
             HEARTBEAT: self._heartbeat,
@@ -193,7 +196,8 @@ class Encoder:
         assert ms is not None
         seq = self.seq[i]
         self.seq[i] = (seq + 1) & 0xFF
-        return wire.encode(seq, self.vehicles[i].cfg.sysid, self.vehicles[i].cfg.compid, ms, fields)
+        cfg = self.vehicles[i].cfg
+        return wire.encode(seq, cfg.sysid, cfg.compid, ms, fields, self.signing[i], self.now)
 
     def build(self, i: int, msgid: int, snap: Snapshot) -> bytes:
         """The current value of stream ``msgid`` for vehicle i."""
@@ -202,7 +206,11 @@ class Encoder:
             seq = self.seq[i]
             self.seq[i] = (seq + 1) & 0xFF
             cfg = self.vehicles[i].cfg
-            return wire.frame(seq, cfg.sysid, cfg.compid, self.specs[msgid], fast(i, snap))  # type: ignore[arg-type]
+            ms = self.specs[msgid]
+            assert ms is not None
+            return wire.frame(
+                seq, cfg.sysid, cfg.compid, ms, fast(i, snap), self.signing[i], snap.now
+            )
         return self.frame(i, msgid, self.builders[msgid](i, snap))
 
     # Hot streams: payload packed straight in wire order (tests check them against the

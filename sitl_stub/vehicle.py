@@ -114,7 +114,15 @@ class SendNow:
     msgid: int
 
 
-Action = Out | SetInterval | SendNow
+@dataclass(frozen=True)
+class SetSigning:
+    """Install (or, with an all-zero key, remove) the MAVLink 2 signing key."""
+
+    key: bytes
+    initial_timestamp: int
+
+
+Action = Out | SetInterval | SendNow | SetSigning
 
 
 @dataclass
@@ -432,6 +440,8 @@ class Vehicle:
             return []
         if kind.startswith("PARAM_"):
             return self._on_param(msg, now)
+        if kind == "SETUP_SIGNING":
+            return self._on_setup_signing(msg)
         if kind == "TIMESYNC" and msg.tc1 == 0:
             return [
                 Out(
@@ -445,6 +455,15 @@ class Vehicle:
                 )
             ]
         return []
+
+    def _on_setup_signing(self, msg: Any) -> list[Action]:
+        if msg.target_system != self.cfg.sysid:
+            return []
+        if self.armed:
+            return [self._text(SEV_CRITICAL, "Signing key not changed: vehicle armed")]
+        key = bytes(msg.secret_key)
+        self._log(self.now, "signing off" if not any(key) else "signing key installed")
+        return [SetSigning(key, int(msg.initial_timestamp))]
 
     def _on_setpoint(self, msg: Any, now: float) -> None:
         result = setpoints.parse(msg, self.cfg.sysid, self.cfg.compid, self.kin.yaw)

@@ -15,6 +15,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from .signing import Signing
+
 _REV8 = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
 _REV16 = [int(f"{i:016b}"[::-1], 2) for i in range(65536)]
 _HEADER = struct.Struct("<BBBBBBBHB")  # stx len incompat compat seq sys comp msgid(lo16) msgid(hi8)
@@ -109,28 +111,57 @@ def spec_of(cls: Any) -> MessageSpec:
     return found
 
 
-def frame(seq: int, sysid: int, compid: int, ms: MessageSpec, payload: bytes) -> bytes:
-    """One MAVLink 2 frame around an already packed payload (trailing zeros truncated)."""
+def frame(
+    seq: int,
+    sysid: int,
+    compid: int,
+    ms: MessageSpec,
+    payload: bytes,
+    signing: Signing | None = None,
+    now: float = 0.0,
+) -> bytes:
+    """One MAVLink 2 frame around an already packed payload (trailing zeros truncated),
+    signed when a signing key is installed."""
     body = payload.rstrip(b"\0") or b"\0"
-    header = _HEADER.pack(STX_V2, len(body), 0, 0, seq & 0xFF, sysid, compid, ms.id_lo, ms.id_hi)
+    flags = SIGNED_FLAG if signing is not None else 0
+    header = _HEADER.pack(
+        STX_V2, len(body), flags, 0, seq & 0xFF, sysid, compid, ms.id_lo, ms.id_hi
+    )
     crc = _REV16[binascii.crc_hqx((header[1:] + body + ms.extra).translate(_REV8), 0xFFFF)]
-    return header + body + crc.to_bytes(2, "little")
+    out = header + body + crc.to_bytes(2, "little")
+    if signing is not None:
+        out += signing.sign(out, now)
+    return out
 
 
-def encode(seq: int, sysid: int, compid: int, ms: MessageSpec, fields: dict[str, Any]) -> bytes:
+def encode(
+    seq: int,
+    sysid: int,
+    compid: int,
+    ms: MessageSpec,
+    fields: dict[str, Any],
+    signing: Signing | None = None,
+    now: float = 0.0,
+) -> bytes:
     """Pack named fields into one MAVLink 2 frame."""
-    return frame(seq, sysid, compid, ms, ms.struct.pack(*ms.values(fields)))
+    return frame(seq, sysid, compid, ms, ms.struct.pack(*ms.values(fields)), signing, now)
 
 
 class Incoming:
-    """A decoded message plus who sent it (the pymavlink object carries the fields)."""
+    """A decoded message plus who sent it (the pymavlink object carries the fields);
+    ``raw`` is the whole frame, signature included, for signature checks."""
 
-    __slots__ = ("msg", "src_comp", "src_sys")
+    __slots__ = ("msg", "msgid", "raw", "signed", "src_comp", "src_sys")
 
-    def __init__(self, msg: Any, src_sys: int, src_comp: int) -> None:
+    def __init__(
+        self, msg: Any, src_sys: int, src_comp: int, msgid: int, signed: bool, raw: bytes
+    ) -> None:
         self.msg = msg
         self.src_sys = src_sys
         self.src_comp = src_comp
+        self.msgid = msgid
+        self.signed = signed
+        self.raw = raw
 
 
 def _decode(ms: MessageSpec, payload: bytes) -> Any:
@@ -205,5 +236,5 @@ def parse_datagram(data: bytes, wanted: frozenset[int] | None = None) -> Iterato
         except (struct.error, TypeError, ValueError):
             i = end + sig
             continue
-        yield Incoming(msg, src_sys, src_comp)
+        yield Incoming(msg, src_sys, src_comp, msgid, sig > 0, data[i : end + sig])
         i = end + sig

@@ -56,6 +56,7 @@ class Gcs(asyncio.DatagramProtocol):
     def __init__(self) -> None:
         self.mav = mavlink.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
         self.messages: list[Any] = []
+        self.datagrams: list[bytes] = []
         self.peer: tuple[str, int] | None = None
         self.transport: asyncio.DatagramTransport | None = None
         self._event = asyncio.Event()
@@ -66,6 +67,7 @@ class Gcs(asyncio.DatagramProtocol):
 
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
         self.peer = addr
+        self.datagrams.append(data)
         for inc in parse_datagram(data):
             inc.msg._src = (inc.src_sys, inc.src_comp)
             inc.msg._wall = time.monotonic()

@@ -1,0 +1,66 @@
+"""MAVLink 2 message signing, as PX4 enforces it once a key is installed.
+
+A GCS installs a key with SETUP_SIGNING (refused while armed). From then on the vehicle
+signs what it sends and accepts only correctly signed messages, except HEARTBEAT,
+RADIO_STATUS, ADSB_VEHICLE and COLLISION. A signature is the first 6 bytes of
+SHA-256(key + frame up to the signature's timestamp); timestamps (10 µs units since
+2015-01-01) must increase per (link id, system, component), and a new stream more than
+60 s behind the vehicle's own timestamp is rejected (replay protection).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import struct
+
+UNSIGNED_ALLOWED = frozenset({0, 109, 246, 247})  # HEARTBEAT RADIO_STATUS ADSB COLLISION
+NEW_STREAM_WINDOW = 6_000_000  # 60 s in 10 µs units
+_TS = struct.Struct("<Q")
+
+
+class Signing:
+    """One vehicle's key, clock and per-stream timestamps."""
+
+    def __init__(self, key: bytes, initial_timestamp: int, now: float, link_id: int = 0) -> None:
+        self.key = bytes(key)
+        self.link_id = link_id
+        self._base = int(initial_timestamp)
+        self._base_time = now
+        self._last = int(initial_timestamp)
+        self.streams: dict[tuple[int, int, int], int] = {}
+        self.rejected = 0
+
+    def timestamp(self, now: float) -> int:
+        """Our signing clock: the key's initial timestamp plus simulated time, never
+        behind a timestamp we accepted, strictly increasing."""
+        ts = max(self._base + int((now - self._base_time) * 100_000), self._last + 1)
+        self._last = ts
+        return ts
+
+    def sign(self, unsigned_part: bytes, now: float) -> bytes:
+        """The 13 signature bytes (link id, timestamp, signature) for a frame whose
+        incompat flag already says "signed"."""
+        tail = bytes((self.link_id,)) + _TS.pack(self.timestamp(now))[:6]
+        digest = hashlib.sha256(self.key + unsigned_part + tail).digest()[:6]
+        return tail + digest
+
+    def check(self, frame: bytes, src_sys: int, src_comp: int) -> bool:
+        """True if a signed frame (signature included) is authentic and not a replay."""
+        if len(frame) < 13 + 12:
+            return False
+        body, sig = frame[:-6], frame[-6:]
+        if hashlib.sha256(self.key + body).digest()[:6] != sig:
+            self.rejected += 1
+            return False
+        link_id = frame[-13]
+        ts = int.from_bytes(frame[-12:-6], "little")
+        stream = (link_id, src_sys, src_comp)
+        last = self.streams.get(stream)
+        if (last is not None and ts <= last) or (
+            last is None and ts + NEW_STREAM_WINDOW < self._last
+        ):
+            self.rejected += 1
+            return False
+        self.streams[stream] = ts
+        self._last = max(self._last, ts)
+        return True
