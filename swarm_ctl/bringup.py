@@ -13,6 +13,7 @@ import contextlib
 import numpy as np
 
 from swarm_ctl import commands as cmd
+from swarm_ctl import px4_params
 from swarm_ctl.swarm import Swarm
 
 POLL = 0.05  # vehicle seconds between looks at the telemetry
@@ -94,6 +95,31 @@ async def request_rates(swarm: Swarm, i: int, rates: dict[str, float]) -> None:
             )
         except cmd.CommandError as exc:
             raise BringUpError(swarm.ids[i], f"cannot set {name} to {hz:g} Hz: {exc}") from None
+
+
+async def apply_params(swarm: Swarm, i: int, params: dict[str, float]) -> None:
+    """Set the mission's PX4 parameters on vehicle ``i`` (refused while armed by PX4)."""
+    for name, value in params.items():
+        try:
+            await px4_params.set_param(swarm.conns[i], swarm.params, swarm.ids[i], name, value)
+        except px4_params.ParamError as exc:
+            raise BringUpError(swarm.ids[i], str(exc).split(": ", 1)[-1]) from None
+
+
+async def limit_warnings(swarm: Swarm, i: int, max_speed: float, max_accel: float) -> list[str]:
+    """Where the vehicle's own limits are below the mission's (it would lag behind)."""
+    out = []
+    for name, wanted in (("MPC_XY_VEL_MAX", max_speed), ("MPC_ACC_HOR_MAX", max_accel)):
+        try:
+            value, _ = await px4_params.read_param(swarm.conns[i], swarm.params, swarm.ids[i], name)
+        except px4_params.ParamError:
+            continue  # not a PX4 multicopter parameter set: nothing to compare
+        if value < wanted:
+            out.append(
+                f"vehicle {swarm.ids[i]}: {name} = {value:g} is below the mission's "
+                f"{wanted:g}; it will not follow faster commands (set flight.px4_params)"
+            )
+    return out
 
 
 async def healthy(swarm: Swarm, i: int, timeout: float) -> None:

@@ -33,7 +33,7 @@ from swarm_ctl.control import (
     LeaderChanged,
     velocity_setpoint,
 )
-from swarm_ctl.control.law import FORMATION_TOLERANCE, FormationLost, FormationReached
+from swarm_ctl.control.law import FormationLost, FormationReached
 from swarm_ctl.fleet import BoolArray, FloatArray
 from swarm_ctl.mission import Mission
 from swarm_ctl.snapshot import SwarmSnapshot, VehicleView
@@ -42,7 +42,6 @@ from swarm_ctl.swarm import Swarm
 ALT_GAIN = 1.0  # 1/s, altitude hold: vz = k·(alt* − alt), clipped to max_climb
 HOLD_GAIN = 0.5  # 1/s, horizontal hold during climb
 CLIMB_DONE = 0.5  # m from the mission altitude
-ARRIVE_GRACE = 30.0  # s after the leader arrives before holding without full formation
 
 
 class Phase(StrEnum):
@@ -219,6 +218,13 @@ class Flight:
 
         async def ready(i: int) -> None:
             await bringup.request_rates(self.swarm, i, self.m.flight.telemetry_rates)
+            await bringup.apply_params(self.swarm, i, self.m.flight.px4_params)
+            lim = self.m.limits
+            for warning in await bringup.limit_warnings(
+                self.swarm, i, lim.max_speed, lim.max_accel
+            ):
+                self.log.event("info", self.clock.now(), message=warning)
+                self.message = warning
             await bringup.healthy(self.swarm, i, timeout)
 
         ok = [i for i in rows if i not in failures]
@@ -378,8 +384,8 @@ class Flight:
             arrived_at = t
             self.result.arrived = True
             self.log.event("info", t, message="leader reached the target")
-        formed = self.formation_error <= 2 * FORMATION_TOLERANCE * self.params.spacing
-        if formed or t - arrived_at > ARRIVE_GRACE:
+        formed = self.memory.formed  # the core's FormationReached (hysteresis inside)
+        if formed or t - arrived_at > self.m.flight.formation_timeout:
             self._set_phase(Phase.HOLD, formed=formed)
         return arrived_at
 

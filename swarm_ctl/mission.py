@@ -238,14 +238,19 @@ class Flight(_Model):
     ``altitude`` (+ ``layer_step`` per vehicle rank, for stacked layers) is height above
     home; ``link_timeout`` is how long a silent vehicle stays in the formation;
     ``timeout`` bounds the whole flight (vehicle seconds) before the abort action.
+    Once the leader is at the target the followers get ``formation_timeout`` seconds
+    to complete the formation before the hold starts anyway.
     ``telemetry_rates`` asks each vehicle for these stream rates (message name → Hz,
     0 = off) with MAV_CMD_SET_MESSAGE_INTERVAL, as a swarm GCS must on a shared radio.
+    ``px4_params`` are set on every vehicle before arming (PARAM_SET, verified), e.g.
+    MPC_XY_VEL_MAX and MPC_ACC_HOR_MAX so the vehicles can follow ``limits``.
     """
 
     altitude: Positive = 10.0
     layer_step: NonNegative = 0.0
     control_rate: Annotated[float, Field(ge=2, le=100)] = 20.0
     hold_time: NonNegative = 5.0
+    formation_timeout: NonNegative = 120.0
     end_action: Literal["land", "rtl"] = "land"
     abort_action: Literal["hold", "land"] = "land"
     link_timeout: Positive = 1.5
@@ -255,6 +260,7 @@ class Flight(_Model):
     connect_timeout: Positive = 30.0
     timeout: Positive = 600.0
     telemetry_rates: dict[str, NonNegative] = {}
+    px4_params: dict[Annotated[str, Field(pattern=r"^[A-Z0-9_]{1,16}$")], float] = {}
     geofence: Geofence = Geofence()
 
     @field_validator("telemetry_rates")

@@ -28,6 +28,7 @@ from swarm_ctl.commands import AckRouter
 from swarm_ctl.fleet import BoolArray, FleetState, FloatArray
 from swarm_ctl.links import Link
 from swarm_ctl.mavconn import MavConnection
+from swarm_ctl.px4_params import ParamRouter
 
 #: SET_POSITION_TARGET_LOCAL_NED type_mask: use vx, vy, vz only (ignore position,
 #: acceleration, yaw and yaw rate; PX4 then holds the current heading).
@@ -55,6 +56,7 @@ class Swarm:
         self.rate = rate
         self.fleet = FleetState(np.array(ids, dtype=np.int64), home)
         self.acks = AckRouter()
+        self.params = ParamRouter()
         self.conns = [MavConnection(i, link, self._on_message, tap) for i, link in enumerate(links)]
         n = len(ids)
         self.v_sp = np.zeros((n, 3))  # NED velocity setpoints
@@ -93,8 +95,13 @@ class Swarm:
 
     def _on_message(self, index: int, msg: Any) -> None:
         self.fleet.apply(index, msg, self.clock.now())
-        if msg.get_type() == "COMMAND_ACK" and msg.get_srcSystem() == self.ids[index]:
+        if msg.get_srcSystem() != self.ids[index]:
+            return
+        mtype = msg.get_type()
+        if mtype == "COMMAND_ACK":
             self.acks.deliver(index, msg)
+        elif mtype == "PARAM_VALUE":
+            self.params.deliver(index, msg)
 
     # -- periodic senders ---------------------------------------------------------------
 

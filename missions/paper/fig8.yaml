@@ -36,3 +36,10 @@ limits: {max_speed: 15.0, max_accel: 50.0}
 leader: {trap_window: 15.0, trap_progress: 10.0, trap_min_factor: 2.0}
 safety_radius: 10.0
 simulation: {duration: 320.0, dt: 0.05, output_interval: 0.1}
+
+# Flown over MAVLink (swarm-ctl fly) the paper's units are metres: the vehicles must be
+# allowed the paper's speed and acceleration, so the controller sets these PX4
+# parameters on every vehicle before arming (PX4's defaults are 12 m/s and 5 m/s²).
+flight:
+  altitude: 10.0
+  px4_params: {MPC_XY_VEL_MAX: 15.0, MPC_ACC_HOR_MAX: 50.0}

@@ -1,0 +1,105 @@
+"""PX4 parameters over MAVLink: read and set with verification (PARAM_* protocol).
+
+PX4 answers PARAM_REQUEST_READ and PARAM_SET with PARAM_VALUE; a set is only done when
+the echoed value equals the one asked for. INT32 parameters travel "bytewise" (the
+int's four bytes in the float field), so a set first reads the parameter to learn its
+type. Used at bring-up to apply a mission's ``flight.px4_params`` and to check that
+the vehicles' own limits (MPC_XY_VEL_MAX, MPC_ACC_HOR_MAX) let them follow the
+mission's speed and acceleration.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import struct
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from swarm_ctl.mavconn import MavConnection
+
+MAV_PARAM_TYPE_REAL32 = 9
+INT_TYPES = frozenset(range(1, 9))  # UINT8 .. INT64
+
+
+class ParamError(Exception):
+    """A parameter that could not be read or set."""
+
+
+class ParamRouter:
+    """Delivers PARAM_VALUE messages to whoever waits for that (vehicle, name)."""
+
+    def __init__(self) -> None:
+        self._waiting: dict[tuple[int, str], asyncio.Queue[Any]] = {}
+
+    def deliver(self, index: int, msg: Any) -> None:
+        q = self._waiting.get((index, _name(msg.param_id)))
+        if q is not None:
+            q.put_nowait(msg)
+
+    def expect(self, index: int, name: str) -> asyncio.Queue[Any]:
+        q: asyncio.Queue[Any] = asyncio.Queue()
+        self._waiting[(index, name)] = q
+        return q
+
+    def done(self, index: int, name: str) -> None:
+        self._waiting.pop((index, name), None)
+
+
+def _name(param_id: str | bytes) -> str:
+    if isinstance(param_id, bytes):
+        param_id = param_id.decode("ascii", "replace")
+    return param_id.rstrip("\x00")
+
+
+def decode(msg: Any) -> float:
+    """The parameter's value from PARAM_VALUE (bytewise ints decoded)."""
+    if msg.param_type in INT_TYPES:
+        return float(struct.unpack("<i", struct.pack("<f", msg.param_value))[0])
+    return float(msg.param_value)
+
+
+def encode(value: float, param_type: int) -> float:
+    """The float to send in PARAM_SET for a parameter of ``param_type``."""
+    if param_type in INT_TYPES:
+        return float(struct.unpack("<f", struct.pack("<i", int(value)))[0])
+    return float(value)
+
+
+async def _exchange(
+    conn: MavConnection, router: ParamRouter, sysid: int, name: str, msg: Any, tries: int
+) -> Any:
+    queue = router.expect(conn.index, name)
+    try:
+        for _ in range(tries):
+            conn.send(msg)
+            try:
+                return await asyncio.wait_for(queue.get(), 0.5)
+            except TimeoutError:
+                continue
+        raise ParamError(f"vehicle {sysid}: no PARAM_VALUE for {name} after {tries} tries")
+    finally:
+        router.done(conn.index, name)
+
+
+async def read_param(
+    conn: MavConnection, router: ParamRouter, sysid: int, name: str, tries: int = 3
+) -> tuple[float, int]:
+    """(value, MAV_PARAM_TYPE) of parameter ``name``."""
+    req = mavlink2.MAVLink_param_request_read_message(sysid, 1, name.encode(), -1)
+    msg = await _exchange(conn, router, sysid, name, req, tries)
+    return decode(msg), int(msg.param_type)
+
+
+async def set_param(
+    conn: MavConnection, router: ParamRouter, sysid: int, name: str, value: float, tries: int = 3
+) -> None:
+    """Set ``name`` to ``value`` and check the vehicle's echo."""
+    _, ptype = await read_param(conn, router, sysid, name, tries)
+    wire = encode(value, ptype)
+    msg = mavlink2.MAVLink_param_set_message(sysid, 1, name.encode(), wire, ptype)
+    echo = await _exchange(conn, router, sysid, name, msg, tries)
+    got = decode(echo)
+    if not math.isclose(got, value, rel_tol=1e-6, abs_tol=1e-6):
+        raise ParamError(f"vehicle {sysid}: {name} is {got:g} after setting it to {value:g}")

@@ -1,0 +1,89 @@
+"""The paper's obstacle and leader-trap scenarios flown over MAVLink through the stub.
+
+The stub's vehicles follow velocity setpoints with a 0.25 s lag and the controller sees
+them through telemetry, so the comparison is with the simulator given the same lag.
+What must agree: leader, trip time, approach angle, the trap hand-over (who, when),
+the old leader's escape, no vehicle-vehicle collision. Obstacle clearance is where the
+MAVLink loop is measurably worse than the ideal simulation (see the assertions).
+"""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from swarm_ctl.metrics import compute_metrics
+from swarm_ctl.mission import load_mission
+from swarm_ctl.sim import simulate, to_trajectory
+from swarm_ctl.trajectory import read_trajectory
+from tests.fly.conftest import ROOT, fly_file, lean
+
+PAPER = ROOT / "missions" / "paper"
+STUB_LAG = 0.25  # sitl_stub's velocity time constant
+
+
+def simulate_like_the_stub(path: Path) -> dict[str, Any]:
+    m = load_mission(path)
+    p = m.control_params()
+    r = simulate(p, m.start_positions(), m.simulation.duration, m.simulation.dt, lag=STUB_LAG)
+    return compute_metrics(to_trajectory(r, m.vehicle_ids()), p, m.safety_radius, r.events)
+
+
+def fly_and_simulate(name: str, tmp: Path, **flight: object) -> tuple[Any, dict[str, Any]]:
+    path = lean(PAPER / f"{name}.yaml", tmp / f"{name}.yaml", **flight)
+    outcome = asyncio.run(fly_file(path, tmp / "log", speed=6.0))
+    return outcome, simulate_like_the_stub(path)
+
+
+def assert_common(out: Any, sim: dict[str, Any]) -> None:
+    r, m = out.result, out.metrics
+    assert r.ok, r.reason
+    assert r.arrived and not r.drops
+    assert m["collisions"]["vehicle_vehicle"] == 0
+    assert not [c for c in out.stub_report["collisions"] if c["kind"] != "obstacle"]
+    assert m["min_pairwise_distance"] > 25.0  # d = 60: nobody came near anybody
+    assert abs(m["alpha_at_reach_deg"]) < 2.0
+    assert m["time_to_target"] == pytest.approx(sim["time_to_target"], rel=0.1)
+    # Obstacles: the ideal simulation keeps ≥ 13 units clear; flown, the telemetry
+    # delay on top of the lag lets vehicles dip deeper into the 25-unit detection
+    # range (6-10 units measured). They never touch: at least 4 units remain.
+    assert m["min_obstacle_clearance"] is None or m["min_obstacle_clearance"] > 4.0
+
+
+def test_fig6_obstacles(tmp_path: Path) -> None:
+    out, sim = fly_and_simulate("fig6", tmp_path, formation_timeout=200.0)
+    assert_common(out, sim)
+    m = out.metrics
+    assert m["leader_changes"] == sim["leader_changes"] == []
+    assert m["time_to_formation"] is not None and sim["time_to_formation"] is not None
+    assert m["time_to_formation"] == pytest.approx(sim["time_to_formation"], rel=0.25)
+
+
+def test_fig8_leader_trapped_then_replaced(tmp_path: Path) -> None:
+    out, sim = fly_and_simulate("fig8", tmp_path, formation_timeout=200.0)
+    assert_common(out, sim)
+    traj = read_trajectory(out.log_dir / "trajectory.csv")
+    (change,) = out.metrics["leader_changes"]
+    (sim_change,) = sim["leader_changes"]
+    assert change["reason"] == sim_change["reason"] == "trapped"
+    assert (change["old"], change["new"]) == (sim_change["old"], sim_change["new"])
+    assert change["t"] - traj.t[0] == pytest.approx(sim_change["t"], abs=10.0)
+    # the old leader escaped the U (x 400..460, y 300..400) and rejoined the line: it
+    # ends within one spacing of a node of the final row (δ_d = 90° from the target)
+    m = load_mission(PAPER / "fig8.yaml")
+    d, target = m.formation.spacing, np.array(m.target.position)
+    nodes = target + np.outer(np.arange(m.vehicles.n), (0.0, d))
+    track = traj.pos[:, list(traj.ids).index(change["old"])]
+    inside_u = (track[:, 0] > 400) & (track[:, 0] < 460) & (track[:, 1] > 300) & (track[:, 1] < 400)
+    assert inside_u.any() and not inside_u[-1]
+    assert np.hypot(*(nodes - track[-1]).T).min() < d
+
+
+def test_stub_lag_is_what_the_comparison_assumes() -> None:
+    from sitl_stub.dynamics import Fleet
+
+    assert Fleet(1).tau == STUB_LAG
