@@ -11,7 +11,7 @@ acceleration-only targets as feed-forward. Positions are each vehicle's local NE
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -24,9 +24,11 @@ GROUND_EPS = 0.02  # m above ground that still counts as ground contact
 LIFTOFF_VZ = -0.3  # m/s: a commanded climb faster than this lifts off
 
 
-@dataclass(frozen=True)
-class Guidance:
-    """What the flight controller asks of the point mass; NaN = not controlled."""
+class Guidance(NamedTuple):
+    """What the flight controller asks of the point mass; NaN = not controlled.
+
+    A NamedTuple, not a dataclass: one is built per setpoint received, so it must be cheap.
+    """
 
     pos: tuple[float, float, float] = (NAN, NAN, NAN)
     vel: tuple[float, float, float] = (0.0, 0.0, 0.0)

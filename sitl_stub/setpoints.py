@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 NAN = float("nan")
 
@@ -33,8 +33,7 @@ FRAME_BODY_NED = 8
 Vec3 = tuple[float, float, float]
 
 
-@dataclass(frozen=True)
-class Setpoint:
+class Setpoint(NamedTuple):
     """A valid setpoint in the vehicle's local NED frame; NaN = not controlled."""
 
     pos: Vec3

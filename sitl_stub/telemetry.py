@@ -88,7 +88,11 @@ class Scheduler:
     def __init__(self, n: int, rates: dict[int, float], rng: np.random.Generator) -> None:
         self.defaults = {m: (1.0 / hz if hz > 0 else 0.0) for m, hz in rates.items()}
         self.interval = {m: np.full(n, iv) for m, iv in self.defaults.items()}
-        self.next_due = {m: rng.uniform(0.0, max(iv, 0.01), n) for m, iv in self.defaults.items()}
+        # One phase per vehicle, shared by its streams: the profile's intervals are
+        # multiples of each other, so slower streams ride in the datagrams of faster ones
+        # (fewer datagrams), while different vehicles spread over the ticks.
+        phase = rng.uniform(0.0, 0.05, n)
+        self.next_due = {m: np.mod(phase, max(iv, 0.01)) for m, iv in self.defaults.items()}
 
     def set_interval(self, i: int, msgid: int, interval: float | None, now: float) -> None:
         """interval seconds; 0 = off; None = back to the profile default."""
