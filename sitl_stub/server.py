@@ -221,13 +221,13 @@ class Stub:
         i = self._index[sysid]
         if not self.killed[i]:
             self.killed[i] = True
-            self.vehicles[i]._log(self.sim_time, "link killed")
+            self.vehicles[i].record(self.sim_time, "link killed")
 
     def fail_battery(self, sysid: int) -> None:
         """The vehicle's battery reports failure (PX4 then runs COM_LOW_BAT_ACT)."""
         i = self._index[sysid]
         self.vehicles[i].fail_battery(self.sim_time)
-        self.vehicles[i]._log(self.sim_time, "battery failed")
+        self.vehicles[i].record(self.sim_time, "battery failed")
 
     def set_drop(self, probability: float) -> None:
         self.config.faults.drop = probability

@@ -196,6 +196,10 @@ class Vehicle:
     def _log(self, t: float, event: str) -> None:
         self.log.append(FlightLogEntry(round(t, 3), event))
 
+    def record(self, t: float, event: str) -> None:
+        """Add an outside event (a fault) to the flight log."""
+        self._log(t, event)
+
     def _text(self, severity: int, text: str) -> Out:
         return Out("STATUSTEXT", {"severity": severity, "text": text[:50]})
 
