@@ -9,13 +9,13 @@ usually in a STATUSTEXT sent just before the ACK. Retries resend with an increme
 from __future__ import annotations
 
 import asyncio
-from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl import px4
 from swarm_ctl.clock import VehicleClock
 from swarm_ctl.fleet import FleetState
+from swarm_ctl.mailbox import Mailbox
 from swarm_ctl.mavconn import MavConnection
 
 MAV_CMD_COMPONENT_ARM_DISARM = 400
@@ -50,31 +50,15 @@ class CommandError(Exception):
         super().__init__(f"vehicle {vehicle_id} refused {what} ({result}){why}")
 
 
-class AckRouter:
-    """Delivers COMMAND_ACKs to the coroutine waiting for them (one per vehicle+command)."""
-
-    def __init__(self) -> None:
-        self._waiting: dict[tuple[int, int], asyncio.Queue[Any]] = {}
-
-    def deliver(self, index: int, msg: Any) -> None:
-        """Called from the receive path for every COMMAND_ACK."""
-        q = self._waiting.get((index, msg.command))
-        if q is not None:
-            q.put_nowait(msg)
-
-    def expect(self, index: int, command: int) -> asyncio.Queue[Any]:
-        q: asyncio.Queue[Any] = asyncio.Queue()
-        self._waiting[(index, command)] = q
-        return q
-
-    def done(self, index: int, command: int) -> None:
-        self._waiting.pop((index, command), None)
+def ack_mailbox() -> Mailbox:
+    """COMMAND_ACKs routed by (vehicle row, command)."""
+    return Mailbox(lambda msg: msg.command)
 
 
 async def command_long(
     conn: MavConnection,
     fleet: FleetState,
-    acks: AckRouter,
+    acks: Mailbox,
     clock: VehicleClock,
     command: int,
     params: tuple[float, ...],

@@ -17,6 +17,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from swarm_ctl.mailbox import Mailbox
 from swarm_ctl.mavconn import MavConnection
 
 MAV_PARAM_TYPE_REAL32 = 9
@@ -27,24 +28,9 @@ class ParamError(Exception):
     """A parameter that could not be read or set."""
 
 
-class ParamRouter:
-    """Delivers PARAM_VALUE messages to whoever waits for that (vehicle, name)."""
-
-    def __init__(self) -> None:
-        self._waiting: dict[tuple[int, str], asyncio.Queue[Any]] = {}
-
-    def deliver(self, index: int, msg: Any) -> None:
-        q = self._waiting.get((index, _name(msg.param_id)))
-        if q is not None:
-            q.put_nowait(msg)
-
-    def expect(self, index: int, name: str) -> asyncio.Queue[Any]:
-        q: asyncio.Queue[Any] = asyncio.Queue()
-        self._waiting[(index, name)] = q
-        return q
-
-    def done(self, index: int, name: str) -> None:
-        self._waiting.pop((index, name), None)
+def param_mailbox() -> Mailbox:
+    """PARAM_VALUEs routed by (vehicle row, parameter name)."""
+    return Mailbox(lambda msg: _name(msg.param_id))
 
 
 def _name(param_id: str | bytes) -> str:
@@ -68,7 +54,7 @@ def encode(value: float, param_type: int) -> float:
 
 
 async def _exchange(
-    conn: MavConnection, router: ParamRouter, sysid: int, name: str, msg: Any, tries: int
+    conn: MavConnection, router: Mailbox, sysid: int, name: str, msg: Any, tries: int
 ) -> Any:
     queue = router.expect(conn.index, name)
     try:
@@ -84,7 +70,7 @@ async def _exchange(
 
 
 async def read_param(
-    conn: MavConnection, router: ParamRouter, sysid: int, name: str, tries: int = 3
+    conn: MavConnection, router: Mailbox, sysid: int, name: str, tries: int = 3
 ) -> tuple[float, int]:
     """(value, MAV_PARAM_TYPE) of parameter ``name``."""
     req = mavlink2.MAVLink_param_request_read_message(sysid, 1, name.encode(), -1)
@@ -93,7 +79,7 @@ async def read_param(
 
 
 async def set_param(
-    conn: MavConnection, router: ParamRouter, sysid: int, name: str, value: float, tries: int = 3
+    conn: MavConnection, router: Mailbox, sysid: int, name: str, value: float, tries: int = 3
 ) -> None:
     """Set ``name`` to ``value`` and check the vehicle's echo."""
     _, ptype = await read_param(conn, router, sysid, name, tries)

@@ -24,11 +24,11 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.clock import VehicleClock
-from swarm_ctl.commands import AckRouter
+from swarm_ctl.commands import ack_mailbox
 from swarm_ctl.fleet import BoolArray, FleetState, FloatArray
 from swarm_ctl.links import Link
 from swarm_ctl.mavconn import MavConnection
-from swarm_ctl.px4_params import ParamRouter
+from swarm_ctl.px4_params import param_mailbox
 
 #: SET_POSITION_TARGET_LOCAL_NED type_mask: use vx, vy, vz only (ignore position,
 #: acceleration, yaw and yaw rate; PX4 then holds the current heading).
@@ -55,8 +55,8 @@ class Swarm:
         self.clock = clock
         self.rate = rate
         self.fleet = FleetState(np.array(ids, dtype=np.int64), home)
-        self.acks = AckRouter()
-        self.params = ParamRouter()
+        self.acks = ack_mailbox()
+        self.params = param_mailbox()
         self.conns = [MavConnection(i, link, self._on_message, tap) for i, link in enumerate(links)]
         n = len(ids)
         self.v_sp = np.zeros((n, 3))  # NED velocity setpoints

@@ -11,9 +11,10 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl import commands as cmd
 from swarm_ctl.clock import VehicleClock
-from swarm_ctl.commands import AckRouter, CommandError, command_long
+from swarm_ctl.commands import CommandError, ack_mailbox, command_long
 from swarm_ctl.fleet import FleetState
 from swarm_ctl.links import parse_link
+from swarm_ctl.mailbox import Mailbox
 from swarm_ctl.mavconn import MavConnection
 from tests.link.conftest import ScriptedPeer, free_udp_port, open_peer
 
@@ -21,7 +22,7 @@ HOME = (47.397742, 8.545594, 488.0)
 
 
 class Rig:
-    def __init__(self, conn: MavConnection, fleet: FleetState, acks: AckRouter) -> None:
+    def __init__(self, conn: MavConnection, fleet: FleetState, acks: Mailbox) -> None:
         self.conn, self.fleet, self.acks = conn, fleet, acks
         self.clock = VehicleClock()
 
@@ -32,7 +33,7 @@ class Rig:
 async def rig() -> tuple[Rig, ScriptedPeer]:
     port = free_udp_port()
     fleet = FleetState(np.array([1]), HOME)
-    acks = AckRouter()
+    acks = ack_mailbox()
     clock = VehicleClock()
 
     def on_msg(i: int, msg: Any) -> None:
@@ -94,3 +95,17 @@ async def test_no_answer_after_retries() -> None:
         if msg.get_type() == "COMMAND_LONG":
             confirmations.append(msg.confirmation)
     assert confirmations == [0, 1, 2]
+
+
+def test_int_params_travel_bytewise() -> None:
+    """PX4 puts an INT32 parameter's bytes in the float field; REAL32 as it is."""
+    import struct
+
+    from swarm_ctl.px4_params import decode, encode
+
+    wire = encode(4, 6)  # MAV_PARAM_TYPE_INT32
+    assert struct.pack("<f", wire) == struct.pack("<i", 4)
+    msg = mavlink2.MAVLink_param_value_message(b"COM_OBL_RC_ACT", wire, 6, 1, 0)
+    assert decode(msg) == 4.0
+    real = mavlink2.MAVLink_param_value_message(b"MPC_XY_VEL_MAX", encode(12.5, 9), 9, 1, 0)
+    assert decode(real) == 12.5
