@@ -183,6 +183,15 @@ def _decode(ms: MessageSpec, payload: bytes) -> Any:
     return ms.cls(**fields)
 
 
+def _next_stx(data: bytes, start: int) -> int:
+    """Index of the next possible frame start at or after ``start`` (len(data) if none)."""
+    a = data.find(b"\xfd", start)
+    b = data.find(b"\xfe", start)
+    if a < 0:
+        return b if b >= 0 else len(data)
+    return a if b < 0 or a < b else b
+
+
 def parse_datagram(data: bytes, wanted: frozenset[int] | None = None) -> Iterator[Incoming]:
     """Yield every valid frame in a datagram; garbage and bad CRCs are skipped, never raised.
 
@@ -197,44 +206,36 @@ def parse_datagram(data: bytes, wanted: frozenset[int] | None = None) -> Iterato
             if i + 12 > n:
                 return
             plen = data[i + 1]
-            incompat = data[i + 2]
-            end = i + 10 + plen + 2
-            sig = 13 if incompat & SIGNED_FLAG else 0
-            if end + sig > n:
-                return
+            sig = 13 if data[i + 2] & SIGNED_FLAG else 0
+            head = 10
             msgid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
-            src_sys, src_comp = data[i + 5], data[i + 6]
-            payload = data[i + 10 : i + 10 + plen]
-            crc_bytes = data[end - 2 : end]
-            head = data[i + 1 : i + 10]
         elif stx == STX_V1:
             if i + 8 > n:
                 return
             plen = data[i + 1]
-            end = i + 6 + plen + 2
             sig = 0
-            if end > n:
-                return
+            head = 6
             msgid = data[i + 5]
-            src_sys, src_comp = data[i + 3], data[i + 4]
-            payload = data[i + 6 : i + 6 + plen]
-            crc_bytes = data[end - 2 : end]
-            head = data[i + 1 : i + 6]
         else:
-            i += 1
+            i = _next_stx(data, i + 1)
             continue
-        ms = spec(msgid)
+        body_end = i + head + plen
+        end = body_end + 2 + sig
+        if body_end + 2 > n:
+            return
+        ms = _SPECS.get(msgid) or spec(msgid)
         if ms is None or (wanted is not None and msgid not in wanted):
-            i = end + sig
-            continue
-        crc = x25crc(bytes((ms.crc_extra,)), x25crc(head + payload))
-        if crc != int.from_bytes(crc_bytes, "little") or plen > ms.size:
-            i += 1  # resynchronise on the next start byte
+            i = end  # a frame we do not handle: skip it whole (its CRC cannot be checked
+            continue  # without the message's CRC extra)
+        crc = _REV16[binascii.crc_hqx((data[i + 1 : body_end] + ms.extra).translate(_REV8), 0xFFFF)]
+        if crc != data[body_end] | (data[body_end + 1] << 8) or plen > ms.size or end > n:
+            i = _next_stx(data, i + 1)  # not a frame after all: resynchronise
             continue
         try:
-            msg = _decode(ms, payload)
+            msg = _decode(ms, data[i + head : body_end])
         except (struct.error, TypeError, ValueError):
-            i = end + sig
+            i = end
             continue
-        yield Incoming(msg, src_sys, src_comp, msgid, sig > 0, data[i : end + sig])
-        i = end + sig
+        src = i + (5 if head == 10 else 3)
+        yield Incoming(msg, data[src], data[src + 1], msgid, sig > 0, data[i:end])
+        i = end
