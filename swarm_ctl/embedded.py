@@ -92,6 +92,10 @@ class EmbeddedStub:
             str(o.seed),
             "--report",
             str(self.report_path),
+            # the stub steps (and caps every stream) once per tick: keep the tick at
+            # 10 ms of *vehicle* time so its physics and rates do not depend on speed
+            "--tick",
+            f"{max(0.0005, 0.01 / max(o.speed, 1.0)):.6f}",
             *o.extra_args,
         ]
 
