@@ -76,17 +76,23 @@ def timed_tick(flight: Flight, swarm: ProbedSwarm) -> None:
 
 
 def mission_file(n: int, tmp: Path) -> Path:
-    """A centred line of ``n`` vehicles on a grid, flying east; lean telemetry."""
+    """``n`` vehicles on a grid, a centred line flying east, lean telemetry.
+
+    Past 255 vehicles MAVLink system ids repeat (one link per vehicle), as the stub
+    numbers them."""
     side = math.ceil(math.sqrt(n))
     data = {
         "name": f"bench{n}",
         "vehicles": {
             "list": [
-                {"id": i + 1, "start": [12.0 * (i % side), 12.0 * (i // side)]} for i in range(n)
+                {
+                    "id": i + 1,
+                    "system_id": i % 255 + 1,
+                    "start": [12.0 * (i % side), 12.0 * (i // side)],
+                }
+                for i in range(n)
             ]
-        }
-        if n <= 250
-        else None,
+        },
         "formation": {"shape": "centred", "spacing": 10.0, "angle": "90deg"},
         "target": {"position": [5000.0, 0.0], "approach_angle": "0deg", "reach_radius": 10.0},
         "limits": {"max_speed": 8.0, "max_accel": 4.0},
@@ -99,11 +105,6 @@ def mission_file(n: int, tmp: Path) -> Path:
         },
         "safety_radius": 2.0,
     }
-    if n > 250:  # system ids stop at 255: a start region, ids 1..n are only for the bench
-        data["vehicles"] = {
-            "count": min(n, 250),
-            "start_region": {"x": [0, 12 * side], "y": [0, 12 * side], "seed": 1},
-        }
     path = tmp / f"bench{n}.yaml"
     path.write_text(yaml.safe_dump(data))
     return path
@@ -123,7 +124,15 @@ async def run(n: int, seconds: float, tmp: Path) -> dict[str, float]:
         links = [default_link(i, 24000) for i in range(n)]
         home = (mission.home.lat, mission.home.lon, mission.home.alt)
         with FlightLog(tmp / f"log{n}") as log:
-            swarm = ProbedSwarm(mission.vehicle_ids(), links, home, clock, 20.0, tap=log.mavlink)
+            swarm = ProbedSwarm(
+                mission.vehicle_ids(),
+                mission.system_ids(),
+                links,
+                home,
+                clock,
+                20.0,
+                tap=log.mavlink,
+            )
             await swarm.open()
             stop = asyncio.Event()
             flight = Flight(mission, swarm, log, None, stop)

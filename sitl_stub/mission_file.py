@@ -107,7 +107,8 @@ def _starts(vehicles: Any, safety_radius: float) -> tuple[StartSpec, ...]:
         int(region.get("seed", 0)),
         float(region.get("min_spacing", 2.0 * safety_radius)),
     )
-    return tuple(StartSpec(i + 1, x, y) for i, (x, y) in enumerate(points))
+    # past 255 vehicles system ids repeat, as for grid_starts (docs/mission-format.md)
+    return tuple(StartSpec(i % 255 + 1, x, y) for i, (x, y) in enumerate(points))
 
 
 def _obstacles(items: Any) -> tuple[Obstacle, ...]:

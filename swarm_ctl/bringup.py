@@ -44,21 +44,21 @@ async def _until(swarm: Swarm, condition: object, timeout: float) -> bool:
 
 async def connect(swarm: Swarm, i: int, timeout: float) -> None:
     """Wait for the expected system id's HEARTBEAT on link ``i``."""
-    fleet, vid = swarm.fleet, swarm.ids[i]
+    fleet, vid, sysid = swarm.fleet, swarm.ids[i], swarm.sysids[i]
     link = swarm.conns[i].link
     start = swarm.clock.now()
 
     def settled() -> bool:
         # another id answering for a while and ours never: a wiring error, say so now
         wrong = bool(fleet.foreign[i]) and swarm.clock.now() - start > FOREIGN_WAIT
-        return bool(fleet.sysid[i] == vid) or wrong
+        return bool(fleet.sysid[i] == sysid) or wrong
 
     await _until(swarm, settled, timeout)
-    if fleet.sysid[i] == vid:
+    if fleet.sysid[i] == sysid:
         return
     if fleet.foreign[i]:
         seen = ", ".join(str(s) for s in sorted(fleet.foreign[i]))
-        raise BringUpError(vid, f"link {link} answers with system id {seen}, expected {vid}")
+        raise BringUpError(vid, f"link {link} answers with system id {seen}, expected {sysid}")
     raise BringUpError(vid, f"no heartbeat on link {link} within {timeout:g} s")
 
 
@@ -66,7 +66,7 @@ def check_identities(swarm: Swarm) -> list[str]:
     """Problems with system ids across links: wrong ones and duplicates."""
     fleet = swarm.fleet
     problems = []
-    owner = {vid: i for i, vid in enumerate(swarm.ids) if fleet.sysid[i] == vid}
+    owner = {sid: i for i, sid in enumerate(swarm.sysids) if fleet.sysid[i] == sid}
     for i, seen in enumerate(fleet.foreign):
         for sid in sorted(seen):
             if sid in owner:
@@ -101,7 +101,7 @@ async def apply_params(swarm: Swarm, i: int, params: dict[str, float]) -> None:
     """Set the mission's PX4 parameters on vehicle ``i`` (refused while armed by PX4)."""
     for name, value in params.items():
         try:
-            await px4_params.set_param(swarm.conns[i], swarm.params, swarm.ids[i], name, value)
+            await px4_params.set_param(swarm.conns[i], swarm.params, swarm.sysids[i], name, value)
         except px4_params.ParamError as exc:
             raise BringUpError(swarm.ids[i], str(exc).split(": ", 1)[-1]) from None
 
@@ -111,7 +111,9 @@ async def limit_warnings(swarm: Swarm, i: int, max_speed: float, max_accel: floa
     out = []
     for name, wanted in (("MPC_XY_VEL_MAX", max_speed), ("MPC_ACC_HOR_MAX", max_accel)):
         try:
-            value, _ = await px4_params.read_param(swarm.conns[i], swarm.params, swarm.ids[i], name)
+            value, _ = await px4_params.read_param(
+                swarm.conns[i], swarm.params, swarm.sysids[i], name
+            )
         except px4_params.ParamError:
             continue  # not a PX4 multicopter parameter set: nothing to compare
         if value < wanted:
@@ -175,7 +177,7 @@ async def offboard_and_arm(swarm: Swarm, i: int) -> None:
         )
     except cmd.CommandError as exc:
         swarm.stop_streaming(row)
-        raise BringUpError(vid, str(exc).removeprefix(f"vehicle {vid} ")) from None
+        raise BringUpError(vid, str(exc).removeprefix(f"vehicle {exc.vehicle_id} ")) from None
     if not await _until(swarm, lambda: bool(fleet.armed[i]), 3.0):
         swarm.stop_streaming(row)
         raise BringUpError(vid, "arming was accepted but the vehicle does not report armed")

@@ -295,7 +295,9 @@ class Flight:
             self.result.late_ticks = ticker.late
 
     def _supervise(self, t: float) -> None:
-        drops = supervisor.check(self.fleet, self.active, t, self.m.flight.link_timeout)
+        drops = supervisor.check(
+            self.fleet, self.active, t, self.m.flight.link_timeout, self.swarm.ids
+        )
         for drop in drops:
             self.active[drop.index] = False
             # PX4 or a pilot has it now (never fight them), unless we must land it ourselves

@@ -97,7 +97,15 @@ async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutc
         with FlightLog(opts.log_dir, mission_path) as log:
             async with _vehicles(mission, opts) as (links, clock, stub):
                 home = (mission.home.lat, mission.home.lon, mission.home.alt)
-                swarm = Swarm(ids, links, home, clock, mission.flight.control_rate, tap=log.mavlink)
+                swarm = Swarm(
+                    ids,
+                    mission.system_ids(),
+                    links,
+                    home,
+                    clock,
+                    mission.flight.control_rate,
+                    tap=log.mavlink,
+                )
                 await swarm.open()
                 try:
                     flight = Flight(mission, swarm, log, view.update if view else None, stop)

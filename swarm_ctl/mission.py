@@ -89,12 +89,33 @@ class StartRegion(_Model):
         return self
 
 
-class VehicleSpec(_Model):
-    """One vehicle: its MAVLink system id, start position and (optionally) its link."""
+MAX_SYSTEM_ID = 255
 
-    id: Annotated[int, Field(ge=1, le=255)]
+
+class VehicleSpec(_Model):
+    """One vehicle: its id, start position, (optionally) its link and MAVLink system id.
+
+    ``system_id`` defaults to ``id``. MAVLink has only 255 system ids; a larger swarm
+    gives each vehicle its own link, and ids may then repeat across links.
+    """
+
+    id: Annotated[int, Field(ge=1)]
     start: Point
     link: str | None = None
+    system_id: Annotated[int, Field(ge=1, le=MAX_SYSTEM_ID)] | None = None
+
+    @model_validator(mode="after")
+    def _system_id(self) -> VehicleSpec:
+        if self.system_id is None and self.id > MAX_SYSTEM_ID:
+            raise ValueError(
+                f"id {self.id} is no MAVLink system id (1..255): give system_id as well"
+            )
+        return self
+
+    @property
+    def sysid(self) -> int:
+        """The MAVLink system id the vehicle answers with."""
+        return self.system_id if self.system_id is not None else self.id
 
     @field_validator("link")
     @classmethod
@@ -110,7 +131,7 @@ class VehicleSpec(_Model):
 class Vehicles(_Model):
     """Either ``count`` vehicles placed in ``start_region``, or an explicit ``list``."""
 
-    count: Annotated[int, Field(ge=1, le=250)] | None = None
+    count: Annotated[int, Field(ge=1, le=5000)] | None = None
     start_region: StartRegion | None = None
     list: tuple[VehicleSpec, ...] | None = None
 
@@ -324,10 +345,17 @@ class Mission(_Model):
     # -- derived values -------------------------------------------------------------
 
     def vehicle_ids(self) -> list[int]:
-        """MAVLink system ids, in vehicle order."""
+        """The mission's vehicle ids, in vehicle order (``count``: 1..N)."""
         if self.vehicles.list is not None:
             return [v.id for v in self.vehicles.list]
         return list(range(1, self.vehicles.n + 1))
+
+    def system_ids(self) -> list[int]:
+        """MAVLink system ids, in vehicle order (``count``: 1..255, then again from 1,
+        as the SITL stub numbers them; each vehicle has its own port)."""
+        if self.vehicles.list is not None:
+            return [v.sysid for v in self.vehicles.list]
+        return [i % MAX_SYSTEM_ID + 1 for i in range(self.vehicles.n)]
 
     def start_positions(self) -> FloatArray:
         """Start positions (N, 2), east/north metres; random ones reproducibly seeded."""

@@ -18,6 +18,7 @@ lost leader is re-elected there. Below ``min_vehicles`` the mission aborts.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,9 +41,16 @@ class Drop:
 
 
 def check(
-    fleet: FleetState, active: BoolArray, now: float, link_timeout: float
+    fleet: FleetState,
+    active: BoolArray,
+    now: float,
+    link_timeout: float,
+    ids: Sequence[int] | None = None,
 ) -> tuple[Drop, ...]:
-    """Drops among the ``active`` vehicles at time ``now`` (vectorised, no I/O)."""
+    """Drops among the ``active`` vehicles at time ``now`` (vectorised, no I/O).
+
+    ``ids`` names the vehicles in the drops (default: their system ids)."""
+    names = list(fleet.expected_ids) if ids is None else list(ids)
     main_mode = (fleet.custom_mode >> 16) & 0xFF
     reasons = (
         ("silent", ~fleet.link_ok(now, link_timeout)),
@@ -59,6 +67,6 @@ def check(
             if reason == "not offboard":
                 detail = f"not offboard (now {fleet.mode(int(i))})"
             action = "land" if reason == "battery critical" else ""
-            drops.append(Drop(int(i), int(fleet.expected_ids[i]), now, detail, action))
+            drops.append(Drop(int(i), int(names[i]), now, detail, action))
         left &= ~bad
     return tuple(drops)

@@ -45,16 +45,18 @@ class Swarm:
     def __init__(
         self,
         ids: list[int],
+        sysids: list[int],
         links: list[Link],
         home: tuple[float, float, float],
         clock: VehicleClock,
         rate: float,
         tap: Callable[[bytes], None] | None = None,
     ) -> None:
-        self.ids = ids
+        self.ids = ids  # the mission's names for the vehicles (logs, people)
+        self.sysids = sysids  # their MAVLink system ids (1..255; reused across links)
         self.clock = clock
         self.rate = rate
-        self.fleet = FleetState(np.array(ids, dtype=np.int64), home)
+        self.fleet = FleetState(np.array(sysids, dtype=np.int64), home)
         self.acks = ack_mailbox()
         self.params = param_mailbox()
         self.conns = [MavConnection(i, link, self._on_message, tap) for i, link in enumerate(links)]
@@ -95,7 +97,7 @@ class Swarm:
 
     def _on_message(self, index: int, msg: Any) -> None:
         self.fleet.apply(index, msg, self.clock.now())
-        if msg.get_srcSystem() != self.ids[index]:
+        if msg.get_srcSystem() != self.sysids[index]:
             return
         mtype = msg.get_type()
         if mtype == "COMMAND_ACK":
@@ -161,7 +163,7 @@ class Swarm:
             self.conns[i].send(
                 mavlink2.MAVLink_set_position_target_local_ned_message(
                     t_ms,
-                    self.ids[i],
+                    self.sysids[i],
                     1,
                     MAV_FRAME_LOCAL_NED,
                     VELOCITY_MASK,

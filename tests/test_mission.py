@@ -158,3 +158,19 @@ def test_validate_cli_exit_codes(tmp_path: Path) -> None:
     assert bad.returncode == 2
     assert bad.stderr.strip() == f"{tmp_path / 'm.yaml'}: x: unknown key"
     assert "Traceback" not in bad.stderr
+
+
+def test_large_swarms_reuse_system_ids(tmp_path: Path) -> None:
+    data = with_("vehicles.count", 300)
+    data["vehicles"]["start_region"] = {"x": [0, 600], "y": [0, 600], "seed": 1}
+    m = load_mission(write(tmp_path, data))
+    assert m.vehicle_ids()[-1] == 300
+    sysids = m.system_ids()
+    assert sysids[:2] == [1, 2] and sysids[254] == 255 and sysids[255] == 1
+    listed = dict(BASE)
+    listed["vehicles"] = {"list": [{"id": 300, "start": [0, 0]}]}
+    listed["flight"] = {"min_vehicles": 1}
+    (line,) = problems(tmp_path, listed)
+    assert "vehicles.list.0" in line and "give system_id" in line
+    listed["vehicles"]["list"][0]["system_id"] = 45
+    assert load_mission(write(tmp_path, listed)).system_ids() == [45]
