@@ -134,49 +134,56 @@ async def run(n: int, seconds: float, tmp: Path) -> dict[str, float]:
                 tap=log.mavlink,
             )
             await swarm.open()
-            stop = asyncio.Event()
-            flight = Flight(mission, swarm, log, None, stop)
-            timed_tick(flight, swarm)
-            task = asyncio.create_task(flight.run())
-            t_ready = time.perf_counter()
-            while flight.phase is not Phase.FORMATION:
-                if task.done():
-                    raise RuntimeError(f"flight ended early: {task.result()}")
-                await asyncio.sleep(0.1)
-            bringup_s = time.perf_counter() - t_ready
-            cpu0 = proc.cpu_times()
-            wall0 = time.perf_counter()
-            swarm.recording = True
-            await asyncio.sleep(seconds)
-            swarm.recording = False
-            cpu1 = proc.cpu_times()
-            wall1 = time.perf_counter()
-            rss = proc.memory_info().rss / 2**20
-            stop.set()
-            result = await task
-            await swarm.close()
+            try:
+                return await _measure(mission, swarm, log, seconds, proc)
+            finally:
+                await swarm.close()
+
+
+async def _measure(
+    mission: Any, swarm: ProbedSwarm, log: FlightLog, seconds: float, proc: psutil.Process
+) -> dict[str, float]:
+    """Fly into the formation phase, then record ``seconds`` of it."""
+    stop = asyncio.Event()
+    flight = Flight(mission, swarm, log, None, stop)
+    timed_tick(flight, swarm)
+    task = asyncio.create_task(flight.run())
+    t_ready = time.perf_counter()
+    while flight.phase is not Phase.FORMATION:
+        if task.done():
+            raise RuntimeError(f"flight ended early: {task.result().reason[:300]}")
+        await asyncio.sleep(0.1)
+    bringup_s = time.perf_counter() - t_ready
+    cpu0, wall0 = proc.cpu_times(), time.perf_counter()
+    swarm.recording = True
+    await asyncio.sleep(seconds)
+    swarm.recording = False
+    cpu1, wall1 = proc.cpu_times(), time.perf_counter()
+    rss = proc.memory_info().rss / 2**20
+    stop.set()
+    result = await task
     ages = np.concatenate(swarm.ages) if swarm.ages else np.array([math.nan])
     ages = ages[np.isfinite(ages)]
     sends = np.diff(np.array(swarm.send_times))
-    cpu = (cpu1.user + cpu1.system - cpu0.user - cpu0.system) / (wall1 - wall0)
+    wire = np.array(swarm.to_wire) if swarm.to_wire else np.array([math.nan])
     return {
-        "n": n,
+        "n": mission.vehicles.n,
         "bringup_s": bringup_s,
         "setpoint_hz": len(swarm.send_times) / (wall1 - wall0),
         "send_gap_p99_ms": float(np.percentile(sends, 99) * 1e3) if sends.size else math.nan,
         "age_median_ms": float(np.median(ages) * 1e3),
         "age_p99_ms": float(np.percentile(ages, 99) * 1e3),
-        "wire_median_ms": float(np.median(swarm.to_wire) * 1e3) if swarm.to_wire else math.nan,
-        "wire_p99_ms": float(np.percentile(swarm.to_wire, 99) * 1e3) if swarm.to_wire else math.nan,
+        "wire_median_ms": float(np.median(wire) * 1e3),
+        "wire_p99_ms": float(np.percentile(wire, 99) * 1e3),
         "late_ticks": float(result.late_ticks),
-        "cpu": cpu,
+        "cpu": (cpu1.user + cpu1.system - cpu0.user - cpu0.system) / (wall1 - wall0),
         "rss_mb": rss,
     }
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", default="9,50,100,250")
+    ap.add_argument("--sizes", default="9,100,250,500")
     ap.add_argument("--seconds", type=float, default=15.0)
     args = ap.parse_args()
     sizes = [int(s) for s in args.sizes.split(",")]
@@ -191,7 +198,11 @@ def main() -> None:
     print(header)
     with tempfile.TemporaryDirectory() as d:
         for n in sizes:
-            r = asyncio.run(run(n, args.seconds, Path(d)))
+            try:
+                r = asyncio.run(run(n, args.seconds, Path(d)))
+            except RuntimeError as exc:  # the swarm never got airborne: that is a figure too
+                print(f"{n:>5} did not reach the formation phase: {exc}", flush=True)
+                continue
             print(
                 f"{r['n']:>5} {r['bringup_s']:>10.1f} {r['setpoint_hz']:>9.1f} "
                 f"{r['send_gap_p99_ms']:>10.1f} {r['age_median_ms']:>10.1f} "

@@ -160,8 +160,11 @@ class FlightLog:
         """Record one raw MAVLink packet (in or out), stamped ``t_us`` or now.
 
         Cheap by design: two appends to a bytearray; the disk write happens in
-        :meth:`flush` (or here, if the periodic flush is overdue).
+        :meth:`flush` (or here, if the periodic flush is overdue). A packet that
+        arrives after :meth:`close` (a socket still draining) is not recorded.
         """
+        if self.closed:
+            return
         if t_us is None:
             t_us = int(self._clock() * 1e6)
         self._packets += _TIMESTAMP.pack(t_us)
