@@ -23,8 +23,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from swarm_ctl import bringup, envelope, supervisor
-from swarm_ctl import commands as cmd
+from swarm_ctl import actions, bringup, envelope, supervisor
 from swarm_ctl.clock import Ticker
 from swarm_ctl.control import (
     Controller,
@@ -36,7 +35,7 @@ from swarm_ctl.control import (
 from swarm_ctl.control.law import FormationLost, FormationReached
 from swarm_ctl.fleet import BoolArray, FloatArray
 from swarm_ctl.mission import Mission
-from swarm_ctl.snapshot import SwarmSnapshot, VehicleView
+from swarm_ctl.snapshot import SwarmSnapshot, vehicle_views
 from swarm_ctl.swarm import Swarm
 
 ALT_GAIN = 1.0  # 1/s, altitude hold: vz = k·(alt* − alt), clipped to max_climb
@@ -174,25 +173,6 @@ class Flight:
         if self.stop.is_set():
             raise Abort("stopped by operator (signal)")
 
-    async def _gather_rows(
-        self, rows: list[int], step: Callable[[int], Any]
-    ) -> dict[int, BaseException]:
-        """Run ``step(i)`` for every row concurrently; return the failures by row."""
-        sem = asyncio.Semaphore(64)  # a thousand vehicles must not flood one link
-
-        async def one(i: int) -> None:
-            async with sem:
-                await step(i)
-
-        results = await asyncio.gather(*(one(i) for i in rows), return_exceptions=True)
-        failures = {}
-        for i, res in zip(rows, results, strict=True):
-            if isinstance(res, asyncio.CancelledError):
-                raise res
-            if isinstance(res, BaseException):
-                failures[i] = res
-        return failures
-
     async def _preflight(self) -> None:
         """Links, identities, stream rates and health of every vehicle.
 
@@ -203,7 +183,9 @@ class Flight:
         self._set_phase(Phase.CONNECT)
         rows = list(range(self.fleet.n))
         timeout = self.m.flight.connect_timeout
-        failures = await self._gather_rows(rows, lambda i: bringup.connect(self.swarm, i, timeout))
+        failures = await actions.gather_rows(
+            rows, lambda i: bringup.connect(self.swarm, i, timeout)
+        )
         self._check_stop()
         identity = bringup.check_identities(self.swarm)
         identity += [
@@ -228,7 +210,7 @@ class Flight:
             await bringup.healthy(self.swarm, i, timeout)
 
         ok = [i for i in rows if i not in failures]
-        failures |= await self._gather_rows(ok, ready)
+        failures |= await actions.gather_rows(ok, ready)
         self._exclude(failures)
         self.ready = np.array([i not in failures for i in rows])
         self._require(int(self.ready.sum()), "ready", failures)
@@ -255,7 +237,7 @@ class Flight:
             await bringup.offboard_and_arm(self.swarm, i)
             self.flying[i] = True
 
-        failures = await self._gather_rows(rows, arm)
+        failures = await actions.gather_rows(rows, arm)
         self._exclude(failures)
         self._require(int(self.flying.sum()), "armed", failures)
         self.active = self.flying.copy()
@@ -401,30 +383,13 @@ class Flight:
         await self._wait_landed(self.flying, 180.0)
 
     async def _command_all(self, rows: BoolArray, action: str) -> None:
-        """Send ``action`` (land, rtl, hold) to ``rows`` with ACKs; log refusals."""
-        command, params = {
-            "land": (cmd.MAV_CMD_NAV_LAND, ()),
-            "rtl": (cmd.MAV_CMD_NAV_RETURN_TO_LAUNCH, ()),
-            "hold": (cmd.MAV_CMD_DO_SET_MODE, cmd.set_mode_params("AUTO.LOITER")),
-        }[action]
-
-        async def one(i: int) -> None:
-            await cmd.command_long(
-                self.swarm.conns[i], self.fleet, self.swarm.acks, self.clock, command, params
-            )
-
-        failures = await self._gather_rows(list(np.flatnonzero(rows)), one)
-        self.swarm.stop_streaming(rows)
-        for i, exc in failures.items():
+        """Send ``action`` to ``rows``; refusals go to the log."""
+        for i, exc in (await actions.command_all(self.swarm, rows, action)).items():
             self.log.event("refusal", self.clock.now(), vehicle=self.swarm.ids[i], message=str(exc))
 
     async def _wait_landed(self, rows: BoolArray, timeout: float) -> None:
-        deadline = self.clock.now() + timeout
-        while np.any(self.fleet.armed[rows] & self.fleet.link_ok(self.clock.now(), 5.0)[rows]):
-            if self.clock.now() > deadline:
-                self.log.event("error", self.clock.now(), message="vehicles still armed")
-                return
-            await self.clock.sleep(0.1)
+        if not await actions.wait_landed(self.swarm, rows, timeout):
+            self.log.event("error", self.clock.now(), message="vehicles still armed")
 
     async def _abort_flying(self, reason: str) -> None:
         self._set_phase(Phase.ABORT, reason=reason)
@@ -440,17 +405,7 @@ class Flight:
             if action == "land":
                 await self._wait_landed(rows, 180.0)
             else:
-                await self._wait_mode(rows, "AUTO.LOITER", 10.0)
-
-    async def _wait_mode(self, rows: BoolArray, mode: str, timeout: float) -> None:
-        from swarm_ctl.px4 import custom_mode
-
-        want = custom_mode(mode)
-        deadline = self.clock.now() + timeout
-        while np.any(self.fleet.custom_mode[rows] != want):
-            if self.clock.now() > deadline:
-                return
-            await self.clock.sleep(0.1)
+                await actions.wait_mode(self.swarm, rows, "AUTO.LOITER", 10.0)
 
     # -- what people see ----------------------------------------------------------------
 
@@ -467,38 +422,16 @@ class Flight:
 
     def snapshot(self) -> SwarmSnapshot:
         """The swarm now, for the terminal, MQTT and the dashboard."""
-        f, now = self.fleet, self.clock.now()
-        pos, vel, alt, link = f.pos, f.vel, f.alt, f.link_ok(now, self.m.flight.link_timeout)
-        drops = {d.index: d.reason for d in self.result.drops}
-        loss = f.loss()
-        views = tuple(
-            VehicleView(
-                id=self.swarm.ids[i],
-                mode=f.mode(i),
-                armed=bool(f.armed[i]),
-                link_ok=bool(link[i]),
-                x=float(pos[i, 0]),
-                y=float(pos[i, 1]),
-                alt=float(alt[i]),
-                vx=float(vel[i, 0]),
-                vy=float(vel[i, 1]),
-                battery=None if math.isnan(f.battery[i]) else float(f.battery[i]),
-                role="leader" if i == self.leader else ("dropped" if i in drops else "follower"),
-                loss=float(loss[i]),
-                drop_reason=drops.get(i, ""),
-            )
-            for i in range(f.n)
-        )
-        dist = math.nan
-        if self.leader >= 0:
-            dist = float(np.hypot(*(pos[self.leader] - self.params.target)))
-        return SwarmSnapshot(
-            t=now,
+        return vehicle_views(
+            self.fleet,
+            self.swarm.ids,
+            now=self.clock.now(),
+            link_timeout=self.m.flight.link_timeout,
             phase=str(self.phase),
-            leader_id=self.swarm.ids[self.leader] if self.leader >= 0 else None,
+            leader=self.leader,
             formation_error=self.formation_error,
-            distance_to_target=dist,
             alpha=self.alpha,
-            vehicles=views,
+            target=self.params.target,
+            drops={d.index: d.reason for d in self.result.drops},
             message=self.message,
         )
