@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import socket
 from pathlib import Path
 from typing import Any
 
@@ -10,6 +9,7 @@ import yaml
 
 from swarm_ctl.fly import FlyOptions, FlyOutcome, fly
 from swarm_ctl.mission import load_mission
+from tests.ports import free_base_port
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -26,33 +26,9 @@ LEAN_RATES = {
 }
 
 
-def port_block(n: int, start: int = 20000) -> int:
-    """A base port such that base .. base+n-1 can all be bound on UDP right now."""
-    base = start
-    while base < 60000:
-        socks = []
-        try:
-            for k in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("0.0.0.0", base + k))
-            return base
-        except OSError:
-            base += n + 7
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free UDP port block")
-
-
-_next_start = [20000 + (hash(ROOT) % 97) * 100]
-
-
 def next_base(n: int) -> int:
-    """Distinct port blocks for the flights of one test session."""
-    base = port_block(n, _next_start[0])
-    _next_start[0] = base + n + 3
-    return base
+    """A free block of ``n`` UDP ports for one flight's vehicles."""
+    return free_base_port(n)
 
 
 def variant(src: Path, dst: Path, **overrides: Any) -> Path:

@@ -5,8 +5,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import random
-import socket
 import time
 from collections.abc import AsyncIterator, Callable
 from typing import Any
@@ -16,29 +14,10 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from sitl_stub import Stub, StubConfig
 from sitl_stub.wire import parse_datagram
+from tests.ports import free_base_port
 
 GCS_SYSID = 255
 GCS_COMPID = 190
-
-
-def free_base_port(count: int) -> int:
-    """A base port such that base .. base+count-1 are free UDP ports on this host."""
-    rng = random.Random()
-    for _ in range(200):
-        base = rng.randrange(10000, 32000 - count)  # below the ephemeral range (32768+)
-        socks = []
-        try:
-            for p in range(base, base + count):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("0.0.0.0", p))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free port range")
 
 
 @pytest.fixture
