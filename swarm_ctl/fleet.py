@@ -66,7 +66,7 @@ class FleetState:
     received: IntArray = field(init=False)
     lost: IntArray = field(init=False)
     last_seq: IntArray = field(init=False)
-    rtt: FloatArray = field(init=False)  # TIMESYNC round trip, seconds
+    rtt: FloatArray = field(init=False)  # TIMESYNC round trip, vehicle seconds
     texts: list[deque[tuple[float, int, str]]] = field(init=False)
     foreign: list[set[int]] = field(init=False)  # other system ids heard on each link
 

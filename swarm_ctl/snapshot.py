@@ -34,6 +34,7 @@ class VehicleView:
     battery: float | None  # remaining fraction 0..1, None if unknown
     role: str  # "leader", "follower", "dropped"
     loss: float = 0.0  # fraction of packets lost (sequence gaps)
+    rtt: float = math.nan  # TIMESYNC round trip, vehicle seconds (NaN until measured)
     drop_reason: str = ""
 
 
@@ -86,6 +87,7 @@ def vehicle_views(
             battery=None if math.isnan(fleet.battery[i]) else float(fleet.battery[i]),
             role=role(i),
             loss=float(loss[i]),
+            rtt=float(fleet.rtt[i]),
             drop_reason=drops.get(i, ""),
         )
         for i in range(fleet.n)

@@ -35,8 +35,8 @@ ATTENTION_ROWS = 8
 
 _DASH = "–"
 _COLUMNS = ("id", "role", "mode", "armed", "link", "x", "y", "alt", "speed", "battery", "loss",
-            "drop reason")  # fmt: skip
-_NUMERIC = frozenset({"id", "x", "y", "alt", "speed", "battery", "loss"})
+            "rtt", "drop reason")  # fmt: skip
+_NUMERIC = frozenset({"id", "x", "y", "alt", "speed", "battery", "loss", "rtt"})
 
 
 def _num(value: float, fmt: str = ".1f", unit: str = "") -> str:
@@ -87,6 +87,7 @@ def _vehicle_table(vehicles: Iterable[VehicleView], title: str | None = None) ->
             f"{_speed(v):.1f}",
             _pct(v.battery),
             _loss(v.loss),
+            _num(v.rtt * 1e3, ".0f", " ms"),
             v.drop_reason,
             style=style,
         )

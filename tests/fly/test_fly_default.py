@@ -66,6 +66,8 @@ def test_flight_log_is_complete(flown: tuple) -> None:
     last_ts = 0.0
     while (msg := mlog.recv_match()) is not None:
         seen[msg.get_type()] = seen.get(msg.get_type(), 0) + 1
+        if msg.get_type() == "TIMESYNC" and msg.tc1 != 0:
+            seen["TIMESYNC answer"] = seen.get("TIMESYNC answer", 0) + 1
         assert msg._timestamp >= last_ts - 1e-3
         last_ts = msg._timestamp
     for mtype in (
