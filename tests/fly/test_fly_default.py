@@ -77,6 +77,7 @@ def test_flight_log_is_complete(flown: tuple) -> None:
         "COMMAND_LONG",
         "COMMAND_ACK",
         "HOME_POSITION",
+        "TIMESYNC answer",
     ):
         assert seen.get(mtype, 0) > 0, mtype
     events = [json.loads(line) for line in (log / "events.jsonl").read_text().splitlines()]
