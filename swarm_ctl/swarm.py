@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import time
 from collections.abc import Callable
 from typing import Any
 
@@ -65,9 +64,7 @@ class Swarm:
         self.streaming = np.zeros(n, bool)
         self._new_setpoints = asyncio.Event()
         self._tasks: list[asyncio.Task[None]] = []
-        self._t0_ms = time.monotonic()
         self.setpoints_sent = 0
-        self.on_setpoints: Callable[[float], None] | None = None  # for latency figures
 
     # -- lifecycle ----------------------------------------------------------------------
 
@@ -181,5 +178,3 @@ class Swarm:
                 )
             )
         self.setpoints_sent += 1
-        if self.on_setpoints is not None:
-            self.on_setpoints(time.perf_counter())
