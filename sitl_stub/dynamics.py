@@ -38,6 +38,9 @@ class Guidance(NamedTuple):
     max_xy: float = 12.0
     max_up: float = 3.0
     max_down: float = 1.5
+    acc_hor: float = 5.0  # MPC_ACC_HOR_MAX
+    acc_up: float = 4.0  # MPC_ACC_UP_MAX
+    acc_down: float = 3.0  # MPC_ACC_DOWN_MAX
 
 
 HOLD_STILL = Guidance()
@@ -77,6 +80,9 @@ class Fleet:
         self.max_xy[i] = g.max_xy
         self.max_up[i] = g.max_up
         self.max_down[i] = g.max_down
+        self.acc_hor[i] = g.acc_hor
+        self.acc_up[i] = g.acc_up
+        self.acc_down[i] = g.acc_down
 
     def set_guidances(self, idx: list[int], gs: list[Guidance]) -> None:
         """Install several vehicles' guidance at once (one array assignment per field)."""
@@ -88,6 +94,9 @@ class Fleet:
         self.max_xy[idx] = [g.max_xy for g in gs]
         self.max_up[idx] = [g.max_up for g in gs]
         self.max_down[idx] = [g.max_down for g in gs]
+        self.acc_hor[idx] = [g.acc_hor for g in gs]
+        self.acc_up[idx] = [g.acc_up for g in gs]
+        self.acc_down[idx] = [g.acc_down for g in gs]
 
     def on_ground(self) -> np.ndarray:
         """Vehicles touching the ground."""

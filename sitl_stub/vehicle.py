@@ -346,7 +346,8 @@ class Vehicle:
         max_xy: float | None = None,
         max_up: float | None = None,
     ) -> Guidance:
-        """Guidance with the vehicle's MPC_* speed limits (optionally tighter)."""
+        """Guidance with the vehicle's MPC_* speed and acceleration limits (speed
+        optionally tighter)."""
         return Guidance(
             pos,
             vel,
@@ -356,6 +357,9 @@ class Vehicle:
             self.params["MPC_XY_VEL_MAX"] if max_xy is None else max_xy,
             self.params["MPC_Z_VEL_MAX_UP"] if max_up is None else max_up,
             self.params["MPC_Z_VEL_MAX_DN"],
+            self.params["MPC_ACC_HOR_MAX"],
+            self.params["MPC_ACC_UP_MAX"],
+            self.params["MPC_ACC_DOWN_MAX"],
         )
 
     def _land_speed(self) -> float:

@@ -2,9 +2,9 @@
 
 The stub's vehicles follow velocity setpoints with a 0.25 s lag and the controller sees
 them through telemetry, so the comparison is with the simulator given the same lag.
-What must agree: leader, trip time, approach angle, the trap hand-over (who, when),
-the old leader's escape, no vehicle-vehicle collision. Obstacle clearance is where the
-MAVLink loop is measurably worse than the ideal simulation (see the assertions).
+What must agree: leader, trip time, approach angle, formation time (fig6), the trap
+hand-over (who, when) and the old leader's escape (fig8), obstacle clearance above the
+safety radius, no collision in the stub's ground truth.
 """
 
 from __future__ import annotations
@@ -43,15 +43,15 @@ def assert_common(out: Any, sim: dict[str, Any]) -> None:
     r, m = out.result, out.metrics
     assert r.ok, r.reason
     assert r.arrived and not r.drops
-    assert m["collisions"]["vehicle_vehicle"] == 0
-    assert not [c for c in out.stub_report["collisions"] if c["kind"] != "obstacle"]
+    assert m["collisions"]["total"] == 0
+    assert out.stub_report["collisions"] == []  # the stub's ground truth agrees
     assert m["min_pairwise_distance"] > 25.0  # d = 60: nobody came near anybody
     assert abs(m["alpha_at_reach_deg"]) < 2.0
     assert m["time_to_target"] == pytest.approx(sim["time_to_target"], rel=0.1)
-    # Obstacles: the ideal simulation keeps ≥ 13 units clear; flown, the telemetry
-    # delay on top of the lag lets vehicles dip deeper into the 25-unit detection
-    # range (6-10 units measured). They never touch: at least 4 units remain.
-    assert m["min_obstacle_clearance"] is None or m["min_obstacle_clearance"] > 4.0
+    # Obstacles: the simulation with the stub's lag keeps ~13 units clear (15 ideal);
+    # flown, 12.3-12.9 measured. The paper missions' safety radius is 10.
+    clearance = m["min_obstacle_clearance"]
+    assert clearance is None or clearance > load_mission(PAPER / "fig6.yaml").safety_radius
 
 
 def test_fig6_obstacles(tmp_path: Path) -> None:
@@ -83,9 +83,9 @@ def test_fig8_trapped_leader_is_replaced(fig8: tuple[Any, dict[str, Any]]) -> No
 
 @pytest.mark.xfail(
     strict=False,
-    reason="flown, the old leader often dithers at the edge of the U's detection range "
-    "(attraction into the corner vs. repulsion + rotation) instead of sliding out as it "
-    "does in the simulator with the same lag; open control work",
+    reason="until the stub honoured MPC_ACC_HOR_MAX the old leader often dithered at the "
+    "edge of the U's detection range; it has escaped in every flight since (3 of 3), kept "
+    "non-strict until it has a longer record on loaded machines",
 )
 def test_fig8_old_leader_escapes_and_rejoins(fig8: tuple[Any, dict[str, Any]]) -> None:
     out, _ = fig8

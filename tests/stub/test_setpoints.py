@@ -168,3 +168,23 @@ async def test_setpoints_before_offboard_do_not_move(stub_and_gcs: tuple[Stub, G
     )
     assert abs(stub.fleet.pos[0, 0]) < 0.05
     await until(lambda: stub.vehicles[0].offboard_signal(stub.sim_time))
+
+
+def test_acceleration_limits_follow_the_mpc_params() -> None:
+    """MPC_ACC_HOR_MAX (and the vertical ones) reach the point mass: a vehicle whose
+    parameters allow 50 m/s² speeds up ten times faster than PX4's default 5 m/s²."""
+    from sitl_stub.dynamics import Fleet, Guidance
+
+    fleet = Fleet(2)
+    fleet.armed[:] = True
+    fleet.pos[:, 2] = -10.0  # in the air
+    fleet.set_guidances(
+        [0, 1],
+        [
+            Guidance(vel=(10.0, 0.0, 0.0), max_xy=15.0),  # PX4 defaults: 5 m/s²
+            Guidance(vel=(10.0, 0.0, 0.0), max_xy=15.0, acc_hor=50.0),
+        ],
+    )
+    fleet.step(0.01)
+    assert fleet.acc[0, 0] == pytest.approx(5.0)
+    assert fleet.acc[1, 0] == pytest.approx(40.0)  # the 0.25 s lag, no longer the limit
