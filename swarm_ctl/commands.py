@@ -90,8 +90,8 @@ async def command_long(
                     continue
                 if ack.result == MAV_RESULT_ACCEPTED:
                     return
-                # let a STATUSTEXT sent together with the ACK arrive
-                await asyncio.sleep(0)
+                # PX4 sends the reason as STATUSTEXT before the ACK; the receive path
+                # handles datagrams in order, so it is already in the fleet state
                 text = fleet.recent_text(i, since)
                 raise CommandError(vid, command, px4.RESULT.get(ack.result, "?"), text)
         raise CommandError(vid, command, "no answer", f"no COMMAND_ACK after {retries + 1} tries")

@@ -302,23 +302,25 @@ class Flight:
                 f"{n} vehicles left in the formation, mission needs {self.m.flight.min_vehicles}"
             )
 
-    def _altitude_rate(self) -> FloatArray:
+    def _altitude_rate(self, alt: FloatArray) -> FloatArray:
         climb = self.m.flight.max_climb
-        err = np.nan_to_num(self.alt_sp - self.fleet.alt)
+        err = np.nan_to_num(self.alt_sp - alt)
         return np.clip(ALT_GAIN * err, -climb, climb)
 
     def _climb_tick(self, dt: float) -> None:
-        v = HOLD_GAIN * np.nan_to_num(self.hold_xy - self.fleet.pos)
-        self._send(v, self._altitude_rate(), dt)
+        pos, alt = self.fleet.pos, self.fleet.alt  # read the telemetry once per tick
+        v = HOLD_GAIN * np.nan_to_num(self.hold_xy - pos)
+        self._send(pos, alt, v, self._altitude_rate(alt), dt)
 
     def _climbed(self) -> bool:
         err = np.abs(self.fleet.alt - self.alt_sp)
         return bool(np.all(err[self.active] < CLIMB_DONE))
 
     def _formation_tick(self, t: float, dt: float) -> None:
-        res, self.memory = self.ctrl.step(self.memory, self.fleet.pos, self.v_cmd, self.active, t)
+        pos, alt = self.fleet.pos, self.fleet.alt  # read the telemetry once per tick
+        res, self.memory = self.ctrl.step(self.memory, pos, self.v_cmd, self.active, t)
         v = velocity_setpoint(self.v_cmd, res.u, dt, self.params)
-        self._send(v, self._altitude_rate(), dt)
+        self._send(pos, alt, v, self._altitude_rate(alt), dt)
         self.leader, self.alpha = res.leader, res.alpha
         self.formation_error = self.result.final_formation_error = res.formation_error
         for ev in res.events:
@@ -328,12 +330,12 @@ class Flight:
             rows = self.logged
             leader_id = self.swarm.ids[res.leader] if res.leader >= 0 else None
             ids = [self.swarm.ids[i] for i in np.flatnonzero(rows)]
-            self.log.states(t, ids, self.fleet.pos[rows], self.fleet.vel[rows], leader_id)
+            self.log.states(t, ids, pos[rows], self.fleet.vel[rows], leader_id)
 
-    def _send(self, v: FloatArray, vz: FloatArray, dt: float) -> None:
-        out = envelope.apply(
-            self.env, self.fleet.pos, self.fleet.alt, v, vz, self.v_cmd, self.vz_cmd, dt
-        )
+    def _send(
+        self, pos: FloatArray, alt: FloatArray, v: FloatArray, vz: FloatArray, dt: float
+    ) -> None:
+        out = envelope.apply(self.env, pos, alt, v, vz, self.v_cmd, self.vz_cmd, dt)
         self.v_cmd = np.where(self.active[:, None], out.v, 0.0)
         self.vz_cmd = np.where(self.active, out.vz, 0.0)
         self.swarm.publish(self.v_cmd, self.vz_cmd, self.active)

@@ -112,18 +112,19 @@ async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutc
                     result = await flight.run()
                 finally:
                     await swarm.close()
-            metrics = _finish_log(log, mission, result, stub)
+            report = stub.report() if stub else None
+            metrics = _finish_log(log, mission, result, report)
     finally:
         if view is not None:
             view.close()
         loop = asyncio.get_running_loop()
         for sig in sigs:
             loop.remove_signal_handler(sig)
-    return FlyOutcome(result, metrics, stub.report() if stub else None, opts.log_dir)
+    return FlyOutcome(result, metrics, report, opts.log_dir)
 
 
 def _finish_log(
-    log: FlightLog, mission: Mission, result: FlightResult, stub: EmbeddedStub | None
+    log: FlightLog, mission: Mission, result: FlightResult, report: dict[str, Any] | None
 ) -> dict[str, Any]:
     """metrics.json and plots from the recorded trajectory, as ``simulate`` writes them."""
     log.flush()
@@ -137,7 +138,6 @@ def _finish_log(
         "late_ticks": result.late_ticks,
         "formation_error_active": result.final_formation_error,
     }
-    report = stub.report() if stub else None
     if report is not None:
         metrics["stub_collisions"] = report.get("collisions", [])
     path = log.directory / "trajectory.csv"

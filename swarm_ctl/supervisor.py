@@ -50,7 +50,7 @@ def check(
     """Drops among the ``active`` vehicles at time ``now`` (vectorised, no I/O).
 
     ``ids`` names the vehicles in the drops (default: their system ids)."""
-    names = list(fleet.expected_ids) if ids is None else list(ids)
+    names = fleet.expected_ids if ids is None else ids  # only read for the (rare) drops
     main_mode = (fleet.custom_mode >> 16) & 0xFF
     reasons = (
         ("silent", ~fleet.link_ok(now, link_timeout)),
@@ -67,6 +67,6 @@ def check(
             if reason == "not offboard":
                 detail = f"not offboard (now {fleet.mode(int(i))})"
             action = "land" if reason == "battery critical" else ""
-            drops.append(Drop(int(i), int(names[i]), now, detail, action))
+            drops.append(Drop(int(i), int(names[int(i)]), now, detail, action))
         left &= ~bad
     return tuple(drops)

@@ -79,7 +79,10 @@ async def test_in_progress_waits_and_lost_ack_is_retried() -> None:
     assert second.confirmation == 1
     peer.send(ack(cmd.MAV_CMD_NAV_LAND, 5))
     peer.send(ack(cmd.MAV_CMD_DO_SET_MODE, 0))  # an ACK for another command is not ours
-    await asyncio.sleep(0)
+    peer.send(mavlink2.MAVLink_statustext_message(6, b"marker"))  # sent after it, in order
+    async with asyncio.timeout(5):
+        while "marker" not in r.fleet.recent_text(0, 0.0):
+            await asyncio.sleep(0.005)
     assert not task.done()
     peer.send(ack(cmd.MAV_CMD_NAV_LAND, 0))
     await asyncio.wait_for(task, 5)
