@@ -9,8 +9,12 @@ keeps the control step vectorised even at a thousand vehicles.
 Frames. PX4 reports LOCAL_POSITION_NED relative to its own EKF origin, which for
 multi-vehicle SITL and for real aircraft is where each vehicle booted, not the mission
 home. HOME_POSITION carries both the home's geodetic position and its local x/y/z, so
-``origin = enu(home_geodetic) − local(home)`` places each vehicle's local frame in the
-mission frame. Velocity setpoints need no offset, only NED → ENU axis swaps.
+``origin = project(home_geodetic) − local(home)`` places each vehicle's local frame in the
+mission frame. ``project`` is PX4's own spherical azimuthal equidistant projection around
+the mission home (:mod:`swarm_ctl.geo`): PX4 produced that lat/lon by reprojecting its
+local position with it, so only the same projection inverts it exactly (a WGS84 ENU
+conversion misplaces a vehicle 1 km east by 3 m). Heights are AMSL differences, as PX4's
+local z is. Velocity setpoints need no offset, only NED → ENU axis swaps.
 """
 
 from __future__ import annotations
@@ -21,9 +25,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import pymap3d
 
 from swarm_ctl import px4
+from swarm_ctl.geo import MapProjection
 
 FloatArray = np.ndarray[Any, np.dtype[np.float64]]
 IntArray = np.ndarray[Any, np.dtype[np.int64]]
@@ -69,9 +73,11 @@ class FleetState:
     rtt: FloatArray = field(init=False)  # TIMESYNC round trip, vehicle seconds
     texts: list[deque[tuple[float, int, str]]] = field(init=False)
     foreign: list[set[int]] = field(init=False)  # other system ids heard on each link
+    projection: MapProjection = field(init=False)  # PX4's, around the mission home
 
     def __post_init__(self) -> None:
         n = self.n = len(self.expected_ids)
+        self.projection = MapProjection(self.home[0], self.home[1])
         self.sysid = np.zeros(n, np.int64)
         self.heard = np.full(n, -math.inf)
         self.boot_s = _nan(n)
@@ -137,7 +143,8 @@ class FleetState:
 
     def _home(self, i: int, msg: Any, now: float) -> None:
         lat, lon, alt = msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0
-        e, n, u = pymap3d.geodetic2enu(lat, lon, alt, *self.home)
+        n, e = self.projection.project(lat, lon)
+        u = alt - self.home[2]
         # local NED of home → its east/north/up in the vehicle's own frame
         self.origin_en[i] = (e - msg.y, n - msg.x)
         self.origin_up[i] = u + msg.z
