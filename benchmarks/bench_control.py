@@ -1,6 +1,6 @@
 """Control-core benchmark: step time for 9 and 1,000 vehicles, and the fig6 simulation.
 
-Prints, for each case, the vectorised step (:class:`swarm_ctl.control.Controller`)
+Prints, for each case, the compiled step (:class:`swarm_ctl.control.Controller`)
 and the same law written as a plain per-vehicle Python loop
 (:func:`swarm_ctl.control.reference.reference_law`) measured in the same run, with
 their ratio; then the simulated-time / wall-time factor of ``missions/paper/fig6.yaml``.
@@ -9,7 +9,8 @@ their ratio; then the simulated-time / wall-time factor of ``missions/paper/fig6
 
 Targets (issue 2): ≤ 50 µs per step for 9 vehicles, ≤ 2 ms for 1,000 (one core);
 fig6 at ≥ 1,000× real time. Timings are wall-clock on whatever else the machine runs:
-medians and p90 over many repetitions, after a warm-up.
+medians and p90 over many repetitions, after a warm-up (which also loads or compiles
+the numba kernels, see ``swarm_ctl/control/jit.py``; compilation is never timed).
 """
 
 from __future__ import annotations
@@ -78,7 +79,7 @@ def bench_step(
     fast_med, fast_p90 = _time(lambda: ctrl.step(mem, pos, vel, active, t + 1e-3), repeats, inner)
     pl, vl, al = [tuple(p) for p in pos], [tuple(v) for v in vel], active.tolist()
     u_ref = np.array(reference_law(params, pl, vl, al, res.leader))
-    assert np.allclose(u_ref, res.u, atol=1e-7), "vectorised step disagrees with the loop"
+    assert np.allclose(u_ref, res.u, atol=1e-7), "compiled step disagrees with the loop"
     loop_med, loop_p90 = _time(lambda: reference_law(params, pl, vl, al, res.leader), base_repeats)
     print(
         f"{label:34s} step median {fast_med * 1e6:9.1f} µs  p90 {fast_p90 * 1e6:9.1f} µs   "

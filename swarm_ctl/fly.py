@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from swarm_ctl.clock import VehicleClock
+from swarm_ctl.control import Controller
 from swarm_ctl.embedded import EmbeddedStub, StubOptions
 from swarm_ctl.flight import Flight, FlightResult
 from swarm_ctl.flightlog import FlightLog
@@ -91,6 +92,8 @@ async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutc
     stop = asyncio.Event()
     sigs = _install_signals(stop)
     ids = mission.vehicle_ids()
+    # compile/load the control kernels before any vehicle is connected (see warm_up)
+    await asyncio.to_thread(Controller(mission.control_params()).warm_up)
     view = TerminalView() if opts.live else None
     stub: EmbeddedStub | None = None
     try:

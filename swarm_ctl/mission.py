@@ -228,6 +228,9 @@ class Gains(_Model):
     k_damp_obs: Positive = 1.4
     k_rotation: NonNegative = 10.0
     obstacle_range: Positive = 25.0
+    #: eq. 9's damping: "relative" damps the whole relative velocity (as the paper
+    #: writes it), "radial" only the closing speed along the line between two robots
+    repulsion_damping: Literal["relative", "radial"] = "relative"
 
 
 class Limits(_Model):
@@ -398,6 +401,7 @@ class Mission(_Model):
             k_damp_obs=g.k_damp_obs,
             k_rotation=g.k_rotation,
             obstacle_range=g.obstacle_range,
+            repulsion_damping=g.repulsion_damping,
             max_speed=self.limits.max_speed,
             max_accel=self.limits.max_accel,
             trap_window=self.leader.trap_window,

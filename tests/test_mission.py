@@ -72,6 +72,7 @@ def test_angles_need_units() -> None:
         ("gains.k_target", "fast", "gains.k_target", "number"),
         ("target.bogus", 1, "target.bogus", "unknown key"),
         ("flight.end_action", "crash", "flight.end_action", "land"),
+        ("gains.repulsion_damping", "sticky", "gains.repulsion_damping", "radial"),
         ("vehicles.list", [{"id": 1, "start": [0, 0]}], "vehicles", "either count"),
     ],
 )
@@ -82,6 +83,12 @@ def test_field_errors_name_the_field(
     assert len(lines) == 1, lines
     assert lines[0].startswith(f"{tmp_path / 'm.yaml'}: {field}")
     assert words in lines[0]
+
+
+def test_repulsion_damping_reaches_the_core(tmp_path: Path) -> None:
+    assert load_mission(write(tmp_path, BASE)).control_params().repulsion_damping == "relative"
+    radial = with_("gains.repulsion_damping", "radial")
+    assert load_mission(write(tmp_path, radial)).control_params().repulsion_damping == "radial"
 
 
 def test_every_problem_is_reported(tmp_path: Path) -> None:

@@ -23,8 +23,8 @@ Two refinements the paper leaves open, both needed for every node to be taken:
 Node velocity v_q is the leader's velocity: the nodes translate with the leader
 (DESIGN.md). Since the nodes are spaced d on a line and r_a = d/2, a robot's closest
 node is its rounded, clamped projection onto the line, it is inside at most one active
-circle, and the closest free node is the nearest free index to its projection
-(``searchsorted``): everything is O(N log N), with no robot × node matrix.
+circle, and the closest free node is the nearest free index to its projection: the
+whole assignment is two O(N) compiled passes, with no robot × node matrix.
 """
 
 from __future__ import annotations
@@ -34,7 +34,8 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from swarm_ctl.control.params import ControlParams, FloatArray
+from swarm_ctl.control.jit import kernel
+from swarm_ctl.control.params import ControlParams
 from swarm_ctl.control.plane import ComplexArray
 
 IntArray = NDArray[np.int64]
@@ -86,78 +87,141 @@ def assign(
     leader_node: int,
     params: ControlParams,
     *,
-    follower: BoolArray | None = None,
     pred_table: IntArray | None = None,
 ) -> Assignment:
     """Classify every robot into Algorithm 1's branches and pick its goal node.
 
     ``zl`` is p_l (where node ``leader_node`` sits), ``direction`` the unit vector
-    n_ld along the line; dropped robots (``~active``) take no part. ``follower``
-    (active and not the leader) and ``pred_table`` (:func:`predecessor` of every node)
-    may be passed in by a caller that keeps them; they are derived otherwise. Written
-    for few numpy calls: each costs ~1 µs, which dominates for small swarms.
+    n_ld along the line; dropped robots (``~active``) take no part. ``pred_table``
+    (:func:`predecessor` of every node) may be passed in by a caller that keeps it.
     """
-    # positions in node units: real part = index along the line, imag = across it
-    scale = direction.conjugate() / params.spacing
-    w = z * scale + (leader_node - zl * scale)
-    s = w.real
-    kf = np.minimum(np.maximum(np.rint(s), 0.0), n_nodes - 1.0)
-    dist = np.abs(w - kf)  # distance to the closest node, in units of d
-    inside = dist < 0.5  # r_a = d/2
-    if follower is None:
-        follower = active.copy()
-        follower[leader] = False
-    all_active = active.shape[0] == n_nodes
-    if not all_active:
-        inside &= active
-    k = kf.astype(np.int64)
-    k[leader] = leader_node
-    dist[leader] = 0.0
-    inside[leader] = True
-    occupied = np.zeros(n_nodes, dtype=np.bool_)
-    occupied[k[inside]] = True
-    n_occupied = np.count_nonzero(occupied)
-    unique = n_occupied == np.count_nonzero(inside)
-    owner = inside if unique else _owners(k, dist, inside, leader)
     if pred_table is None:
         pred_table = predecessor(np.arange(n_nodes), leader_node)
-    pred = pred_table[k]  # the neighbour one step closer to the leader
-    owner_f = owner & follower
-    advance = owner_f & ~occupied[pred]
-    free = follower ^ owner_f
-    goal = np.where(advance, pred, k)
-    branch = owner_f.view(np.int8) + advance.view(np.int8)  # HOLD = 1, ADVANCE = 2
-    if np.count_nonzero(free):
-        goal[free] = nearest_free_node(s[free], occupied, k[free])
-        branch[free] = FREE
-    if not all_active:
-        branch[~active] = INACTIVE
-    full = n_occupied == n_nodes
-    error = params.spacing * float((dist * owner).max()) if full else float("inf")
-    return Assignment(np.where(inside, k, -1), branch, goal, occupied, error)
+    n = z.shape[0]
+    node_of = np.empty(n, dtype=np.int64)
+    branch = np.empty(n, dtype=np.int8)
+    goal = np.empty(n, dtype=np.int64)
+    occupied = np.empty(n_nodes, dtype=np.bool_)
+    error = assign_kernel(
+        np.ascontiguousarray(z, dtype=np.complex128),
+        np.ascontiguousarray(active, dtype=np.bool_),
+        leader,
+        complex(zl),
+        complex(direction),
+        leader_node,
+        params.spacing,
+        pred_table,
+        node_of,
+        branch,
+        goal,
+        occupied,
+    )
+    return Assignment(node_of, branch, goal, occupied, error)
 
 
-def _owners(k: IntArray, dist: FloatArray, inside: BoolArray, leader: int) -> BoolArray:
-    """Among robots inside the same active circle, the closest one owns the node.
+@kernel
+def assign_kernel(
+    z: ComplexArray,
+    active: BoolArray,
+    leader: int,
+    zl: complex,
+    direction: complex,
+    leader_node: int,
+    spacing: float,
+    pred_table: IntArray,
+    node_of: IntArray,
+    branch: BranchArray,
+    goal: IntArray,
+    occupied: BoolArray,
+) -> float:
+    """:func:`assign` into preallocated outputs (``occupied`` has one slot per node);
+    returns the formation error.
 
-    One argsort on key = node + distance (< ½ in node units for robots inside)
-    groups robots by node and orders each group by distance; the leader's key is
-    lowered so it always owns its node.
+    A robot's closest node is its rounded, clamped coordinate along the line (nodes
+    are d apart and r_a = d/2, so it is inside at most that node's circle). Ownership
+    is one pass keeping the closest robot per node (the lowest row wins a tie; the
+    leader always owns its node).
     """
-    ids = np.flatnonzero(inside)
-    key = k[ids] + dist[ids]
-    key[ids == leader] -= 0.5
-    order = ids[np.argsort(key, kind="stable")]
-    ks = k[order]
-    first = np.ones(ks.shape[0], dtype=np.bool_)
-    first[1:] = ks[1:] != ks[:-1]
-    owner = np.zeros(k.shape[0], dtype=np.bool_)
-    owner[order[first]] = True
-    return owner
+    n, n_nodes = z.shape[0], occupied.shape[0]
+    scale = direction.conjugate() / spacing
+    along = np.empty(n)  # coordinate along the line, in node units
+    dist = np.empty(n)  # distance to the closest node, in node units
+    closest = np.empty(n, dtype=np.int64)
+    best = np.full(n_nodes, np.inf)
+    owner = np.full(n_nodes, -1)
+    for i in range(n):
+        w = (z[i] - zl) * scale + leader_node
+        k = min(max(np.rint(w.real), 0.0), n_nodes - 1.0)
+        along[i], dist[i], closest[i] = w.real, abs(w - k), int(k)
+        if i == leader:
+            closest[i], dist[i] = leader_node, 0.0
+        inside = i == leader or (active[i] and dist[i] < 0.5)  # r_a = d/2
+        key = -1.0 if i == leader else dist[i]
+        if inside and key < best[closest[i]]:
+            best[closest[i]], owner[closest[i]] = key, i
+        node_of[i] = closest[i] if inside else -1
+    for m in range(n_nodes):
+        occupied[m] = owner[m] >= 0
+    lower, upper = _free_neighbours(occupied)
+    error = 0.0
+    for i in range(n):
+        k = node_of[i]
+        if not active[i]:
+            branch[i], goal[i] = INACTIVE, closest[i]
+        elif i == leader:
+            branch[i], goal[i] = LEADER, leader_node
+        elif k >= 0 and owner[k] == i:
+            pred = pred_table[k]  # the neighbour one step closer to the leader
+            if occupied[pred]:
+                branch[i], goal[i] = HOLD, k
+            else:
+                branch[i], goal[i] = ADVANCE, pred
+        else:
+            branch[i] = FREE
+            goal[i] = _nearest_free(along[i], lower, upper, closest[i])
+        if k >= 0 and owner[k] == i:
+            error = max(error, dist[i])
+    for m in range(n_nodes):
+        if not occupied[m]:
+            return np.inf
+    return spacing * error
 
 
-#: Up to this many (free robots × free nodes) the closest free node is found densely.
-_DENSE_FREE = 256
+@kernel
+def _free_neighbours(occupied: BoolArray) -> tuple[IntArray, IntArray]:
+    """For each node m: the highest free node ≤ m and the lowest free node ≥ m (−1:
+    none). The closest free node to a line coordinate s is one of
+    lower[⌊s⌋] and upper[⌈s⌉], so each free robot's query is O(1)."""
+    n_nodes = occupied.shape[0]
+    lower = np.full(n_nodes, -1)
+    upper = np.full(n_nodes, -1)
+    last = -1
+    for m in range(n_nodes):
+        if not occupied[m]:
+            last = m
+        lower[m] = last
+    last = -1
+    for m in range(n_nodes - 1, -1, -1):
+        if not occupied[m]:
+            last = m
+        upper[m] = last
+    return lower, upper
+
+
+@kernel
+def _nearest_free(s: float, lower: IntArray, upper: IntArray, fallback: int) -> int:
+    """Nearest free node to line coordinate s, ties toward the lower index; ``fallback``
+    when every node is taken."""
+    top = lower.shape[0] - 1
+    lo = lower[int(min(max(np.floor(s), 0.0), top))]
+    hi = upper[int(min(max(np.ceil(s), 0.0), top))]
+    if lo < 0 and hi < 0:
+        return fallback
+    if lo < 0:
+        return hi
+    if hi < 0 or abs(s - lo) <= abs(s - hi):
+        return lo
+    return hi
 
 
 def nearest_free_node(
@@ -165,32 +229,15 @@ def nearest_free_node(
 ) -> IntArray:
     """Nearest free node index to each line coordinate s (ties go toward lower index).
 
-    The nodes lie on a line, so Euclidean nearness equals nearness of indices to s:
-    a dense |s − free| argmin for few robots, ``searchsorted`` (O(N log N)) for many.
+    The nodes lie on a line, so Euclidean nearness equals nearness of indices to s.
     With no free node (impossible with as many nodes as robots and some robot free)
     the robot's closest node ``fallback`` is returned.
     """
-    free_nodes = np.flatnonzero(~occupied)
-    if free_nodes.size == 0:
-        return fallback
-    if free_nodes.size * s.size <= _DENSE_FREE:
-        dense: IntArray = free_nodes[np.abs(s[:, None] - free_nodes).argmin(axis=1)]
-        return dense
-    last = free_nodes.size - 1
-    idx = np.searchsorted(free_nodes, s)
-    lo = free_nodes[np.maximum(idx - 1, 0)]
-    hi = free_nodes[np.minimum(idx, last)]
-    result: IntArray = np.where(np.abs(s - lo) <= np.abs(s - hi), lo, hi)
-    return result
-
-
-def gain_tables(params: ControlParams) -> tuple[FloatArray, FloatArray]:
-    """(position gain, damping gain) per branch code, signs folded in; index −1 is
-    INACTIVE. The free branch's position gain is k3/‖e‖ and is filled in per robot."""
-    kv = params.k_damp_node
-    gains = np.array([0.0, -params.k_node_hold, -params.k_node_advance, 0.0, 0.0])
-    damps = np.array([0.0, -kv, -kv, -kv, 0.0])
-    return gains, damps
+    lower, upper = _free_neighbours(np.ascontiguousarray(occupied, dtype=np.bool_))
+    return np.array(
+        [_nearest_free(float(x), lower, upper, int(f)) for x, f in zip(s, fallback, strict=True)],
+        dtype=np.int64,
+    )
 
 
 def node_attraction(
@@ -200,19 +247,52 @@ def node_attraction(
     nodes: ComplexArray,
     node_vel: complex,
     params: ControlParams,
-    tables: tuple[FloatArray, FloatArray] | None = None,
 ) -> ComplexArray:
-    """Algorithm 1's force on every robot (zero for the leader and dropped robots).
+    """Algorithm 1's force on every robot (zero for the leader and dropped robots)."""
+    out = np.empty(z.shape[0], dtype=np.complex128)
+    p = params
+    node_attraction_kernel(
+        np.ascontiguousarray(z, dtype=np.complex128),
+        np.ascontiguousarray(v, dtype=np.complex128),
+        assignment.branch,
+        assignment.goal,
+        np.ascontiguousarray(nodes, dtype=np.complex128),
+        complex(node_vel),
+        p.k_node_hold,
+        p.k_node_advance,
+        p.k_node_free,
+        p.k_damp_node,
+        out,
+    )
+    return out
 
-    ``tables`` are :func:`gain_tables` (a caller may keep them between steps).
-    """
-    gains, damps = gain_tables(params) if tables is None else tables
-    branch = assignment.branch
-    e = z - nodes[assignment.goal]
-    gain = gains[branch]
-    free = branch == FREE
-    if np.count_nonzero(free):
-        ef = e[free]
-        gain[free] = -params.k_node_free / np.maximum(np.abs(ef), 1e-9)
-    result: ComplexArray = gain * e + damps[branch] * (v - node_vel)
-    return result
+
+@kernel
+def node_attraction_kernel(
+    z: ComplexArray,
+    v: ComplexArray,
+    branch: BranchArray,
+    goal: IntArray,
+    nodes: ComplexArray,
+    node_vel: complex,
+    k1: float,
+    k2: float,
+    k3: float,
+    kv: float,
+    out: ComplexArray,
+) -> None:
+    """Into ``out``: −k (p_i − q) − kv (v_i − v_q) with k = k1 (hold) or k2 (advance),
+    and k3/‖p_i − q‖ for a free robot (a pull of constant magnitude k3)."""
+    for i in range(z.shape[0]):
+        b = branch[i]
+        if b != HOLD and b != ADVANCE and b != FREE:
+            out[i] = 0j
+            continue
+        e = z[i] - nodes[goal[i]]
+        if b == HOLD:
+            k = k1
+        elif b == ADVANCE:
+            k = k2
+        else:
+            k = k3 / max(abs(e), 1e-9)
+        out[i] = -k * e - kv * (v[i] - node_vel)

@@ -3,12 +3,16 @@
 Positions and velocities are complex (N,) arrays z = x + i·y (see
 :mod:`swarm_ctl.control.plane`); each function returns the (N,) complex force.
 
-- :func:`repulsion` — inter-robot repulsion with relative-velocity damping (eq. 7–9).
+- :func:`repulsion` — inter-robot repulsion with relative-velocity damping (eq. 7–9),
+  neighbours found by a uniform grid above :data:`DENSE_MAX` robots.
 - :func:`target_attraction`, :func:`orientation`, :func:`desired_leader_position`,
   :func:`approach_error` — the leader's target reaching and orientation control
   (eq. 10–15) and the motion-direction angle α of Fig. 7 (Python scalars: one robot).
 - :func:`obstacle_fields` — obstacle repulsion, damping and the
   rotational escape field against each obstacle's closest point (eq. 16–20).
+
+Each is a thin wrapper over a compiled kernel (:mod:`swarm_ctl.control.jit`) that
+:mod:`swarm_ctl.control.law` calls directly from its own kernel.
 
 All magnitudes follow the paper's form  ((1/d − 1/r)·k1/d² − k2·(d − r))  inside a
 radius r: both parts are positive for d < r, so the field pushes away and vanishes
@@ -20,30 +24,37 @@ Obstacles are static (v_o = 0) and so is the target (v_t = 0).
 from __future__ import annotations
 
 import cmath
-import math
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
-from swarm_ctl.control.geometry import ObstacleSet
+from swarm_ctl.control.geometry import ObstacleSet, obstacle_offset
+from swarm_ctl.control.jit import kernel
 from swarm_ctl.control.params import ControlParams, FloatArray
-from swarm_ctl.control.plane import ComplexArray, point, to_xy
+from swarm_ctl.control.plane import ComplexArray, point
 
 BoolArray = NDArray[np.bool_]
+IntArray = NDArray[np.int64]
 
-#: Above this many vehicles the repulsion uses a k-d tree instead of dense N×N math.
-DENSE_MAX = 40
+#: Up to this many vehicles the repulsion checks every pair (N²/2 distance checks,
+#: ~8,000 at 128); above, a uniform grid of r_r cells finds the pairs, so the cost
+#: stays O(N log N + pairs).
+DENSE_MAX = 128
 #: Distances are clamped to this fraction of the field radius, so that coincident
 #: points give a large finite push instead of inf/NaN (the saturation caps it anyway).
 MIN_DIST_FRACTION = 1e-4
 
 
-def magnitude(dist: FloatArray, radius: float, k1: float, k2: float) -> FloatArray:
-    """((1/d − 1/r)·k1/d² − k2(d − r)), the common radial magnitude of eq. 7 and 18."""
+Distance = TypeVar("Distance", float, FloatArray)
+
+
+@kernel
+def magnitude(dist: Distance, radius: float, k1: float, k2: float) -> Distance:
+    """((1/d − 1/r)·k1/d² − k2(d − r)), the common radial magnitude of eq. 7 and 18
+    (for a distance or an array of them)."""
     inv = 1.0 / dist
-    result: FloatArray = inv * inv * (k1 * inv - k1 / radius) - k2 * (dist - radius)
-    return result
+    return inv * inv * (k1 * inv - k1 / radius) - k2 * (dist - radius)
 
 
 def repulsion(
@@ -56,75 +67,152 @@ def repulsion(
     ``params.repulsion_damping`` = "radial" damps only the closing component of the
     relative velocity (see :class:`~swarm_ctl.control.params.ControlParams`).
     Returns None when no pair is within r_r (the common case in formation: the
-    caller then skips the term). Positions must be finite. Dense pairwise math up to
-    :data:`DENSE_MAX` vehicles, a k-d tree above, so the cost stays O(N log N + pairs).
+    caller then skips the term). Positions must be finite.
     """
-    if z.shape[0] > DENSE_MAX:
-        force = _repulsion_tree(z, v, params)
+    z = np.ascontiguousarray(z, dtype=np.complex128)
+    v = np.ascontiguousarray(v, dtype=np.complex128)
+    n = z.shape[0]
+    if receivers is None:
+        receivers = np.ones(n, dtype=np.bool_)
+    out = np.empty(n, dtype=np.complex128)
+    p = params
+    acted = repulsion_kernel(
+        z,
+        v,
+        np.ascontiguousarray(receivers, dtype=np.bool_),
+        p.repulsion_radius,
+        p.k_rep1,
+        p.k_rep2,
+        p.k_damp_rep,
+        p.repulsion_damping == "radial",
+        out,
+    )
+    return out if acted else None
+
+
+@kernel
+def repulsion_kernel(
+    z: ComplexArray,
+    v: ComplexArray,
+    receivers: BoolArray,
+    rr: float,
+    k1: float,
+    k2: float,
+    kd: float,
+    radial: bool,
+    out: ComplexArray,
+) -> bool:
+    """Eq. 7–9 into ``out``; True if any pair was within r_r.
+
+    Each pair's force is computed once and applied to both robots with opposite signs.
+    Pairs come from checking all of them up to :data:`DENSE_MAX` robots, from
+    :func:`_grid_repulsion` above.
+    """
+    n = z.shape[0]
+    out[:] = 0j
+    acted = False
+    if n <= DENSE_MAX:
+        for i in range(n):
+            for j in range(i + 1, n):
+                acted |= _pair_force(z, v, i, j, rr, k1, k2, kd, radial, out)
     else:
-        force = _repulsion_dense(z, v, params)
-    if force is not None and receivers is not None:
-        force *= receivers
-    return force
+        acted = _grid_repulsion(z, v, rr, k1, k2, kd, radial, out)
+    for i in range(n):
+        if not receivers[i]:
+            out[i] = 0j
+    return acted
 
 
-def _distance_floor(n: int, radius: float) -> FloatArray:
-    """Lower bounds for the pair-distance matrix: 2·radius on the diagonal (self-pairs
-    fall outside the field) and the clamp distance elsewhere (coincident robots)."""
-    floor = np.full((n, n), MIN_DIST_FRACTION * radius)
-    np.fill_diagonal(floor, 2.0 * radius)
-    return floor
+#: Grid cells are clamped to ±2^29 per axis so that the cell key, column·2^32 + row,
+#: fits an int64 (2^62); clamping is monotone, so neighbours stay neighbours.
+_CELL_LIMIT = 2**29
+_COLUMN = 2**32
 
 
-_FLOORS: dict[tuple[int, float], FloatArray] = {}
+@kernel
+def _grid_repulsion(
+    z: ComplexArray,
+    v: ComplexArray,
+    rr: float,
+    k1: float,
+    k2: float,
+    kd: float,
+    radial: bool,
+    out: ComplexArray,
+) -> bool:
+    """All pair forces within r_r via a uniform grid of r_r-sized cells, in O(N log N).
 
-
-def _repulsion_dense(
-    z: ComplexArray, v: ComplexArray, params: ControlParams
-) -> ComplexArray | None:
-    rr = params.repulsion_radius
+    Robots are sorted by cell key = column·2^32 + row, so that a cell and the one
+    above it are consecutive keys, and the three cells of the next column are one key
+    range. Each robot is paired with the robots after it in its own column range
+    (its cell and the cell above) and with the next column's three cells: every
+    neighbouring pair is met exactly once. The next column's range only moves
+    forward as robots are visited in key order, so it is tracked by one pointer.
+    """
     n = z.shape[0]
-    floor = _FLOORS.get((n, rr))
-    if floor is None:
-        floor = _FLOORS.setdefault((n, rr), _distance_floor(n, rr))
-    diff = z[:, None] - z
-    dist = np.maximum(np.abs(diff), floor)
-    within = dist <= rr
-    if not np.count_nonzero(within):
-        return None
-    coef = magnitude(dist, rr, params.k_rep1, params.k_rep2) / dist * within
-    damp: ComplexArray = within * (v[:, None] - v)
-    if params.repulsion_damping == "radial":
-        damp = _radial_part(damp, diff, dist)
-    result: ComplexArray = (coef * diff - params.k_damp_rep * damp).sum(axis=1)
-    return result
+    keys = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        col = min(max(np.floor(z[i].real / rr), -_CELL_LIMIT), _CELL_LIMIT) + _CELL_LIMIT
+        row = min(max(np.floor(z[i].imag / rr), -_CELL_LIMIT), _CELL_LIMIT) + _CELL_LIMIT
+        keys[i] = np.int64(col) * _COLUMN + np.int64(row)
+    order = np.argsort(keys)
+    keys = keys[order]
+    acted = False
+    ahead = 0
+    for a in range(n):
+        i, key = order[a], keys[a]
+        b = a + 1
+        while b < n and keys[b] <= key + 1:  # own cell, then the cell above
+            acted |= _pair_force(z, v, i, order[b], rr, k1, k2, kd, radial, out)
+            b += 1
+        while ahead < n and keys[ahead] < key + _COLUMN - 1:
+            ahead += 1
+        b = ahead
+        while b < n and keys[b] <= key + _COLUMN + 1:  # next column, rows −1 … +1
+            acted |= _pair_force(z, v, i, order[b], rr, k1, k2, kd, radial, out)
+            b += 1
+    return acted
 
 
-def _radial_part(dv: ComplexArray, diff: ComplexArray, dist: FloatArray) -> ComplexArray:
-    """The component of relative velocities dv along the unit vectors diff/dist."""
-    unit = diff / dist
-    radial: ComplexArray = (dv * unit.conj()).real * unit
-    return radial
-
-
-def _repulsion_tree(z: ComplexArray, v: ComplexArray, params: ControlParams) -> ComplexArray | None:
-    rr = params.repulsion_radius
-    n = z.shape[0]
-    pairs = cKDTree(to_xy(z)).query_pairs(rr, output_type="ndarray")
-    if pairs.shape[0] == 0:
-        return None
-    i, j = pairs[:, 0], pairs[:, 1]
+@kernel
+def _pair_force(
+    z: ComplexArray,
+    v: ComplexArray,
+    i: int,
+    j: int,
+    rr: float,
+    k1: float,
+    k2: float,
+    kd: float,
+    radial: bool,
+    out: ComplexArray,
+) -> bool:
+    """Add the force of robot j on robot i (and its opposite to j) if within r_r."""
     diff = z[i] - z[j]
-    dist = np.maximum(np.abs(diff), MIN_DIST_FRACTION * rr)
-    f = magnitude(dist, rr, params.k_rep1, params.k_rep2) / dist * diff
+    dist = max(abs(diff), MIN_DIST_FRACTION * rr)
+    if dist > rr:
+        return False
     dv = v[i] - v[j]
-    if params.repulsion_damping == "radial":
-        dv = _radial_part(dv, diff, dist)
-    f -= params.k_damp_rep * dv  # force on i; the opposite acts on j
-    fx = np.bincount(i, f.real, n) - np.bincount(j, f.real, n)
-    fy = np.bincount(i, f.imag, n) - np.bincount(j, f.imag, n)
-    result: ComplexArray = fx + 1j * fy
-    return result
+    if radial:  # only the closing speed along the line between the two
+        unit = diff / dist
+        dv = (dv * unit.conjugate()).real * unit
+    f = magnitude(dist, rr, k1, k2) / dist * diff - kd * dv
+    out[i] += f
+    out[j] -= f
+    return True
+
+
+@kernel
+def _target_attraction(
+    zl: complex, vl: complex, zt: complex, k: float, kd: float, r: float
+) -> complex:
+    rel = zl - zt
+    dist = abs(rel)
+    damping = -kd * vl
+    if dist == 0.0:
+        return damping
+    mag = -k * (dist / r if dist < r else 1.0)
+    return mag * rel / dist + damping
 
 
 def target_attraction(zl: complex, vl: complex, params: ControlParams) -> complex:
@@ -133,19 +221,22 @@ def target_attraction(zl: complex, vl: complex, params: ControlParams) -> comple
     F_l^t = −k_l1 outside r^τ and −k_l1·‖p_l − p_t‖/r^τ inside (so the pull fades to
     zero at the target); n_l^t points from the target to the leader.
     """
-    rel = zl - point(params.target)
-    dist = abs(rel)
-    damping = -params.k_damp_target * vl
-    if dist == 0.0:
-        return damping
-    r = params.reach_radius
-    mag = -params.k_target * (dist / r if dist < r else 1.0)
-    return mag * rel / dist + damping
+    p = params
+    return complex(
+        _target_attraction(
+            complex(zl), complex(vl), point(p.target), p.k_target, p.k_damp_target, p.reach_radius
+        )
+    )
 
 
 def approach_direction(params: ControlParams) -> complex:
     """a = (cos β_d, sin β_d): the direction of travel along the approach line."""
     return cmath.exp(1j * params.approach_angle)
+
+
+@kernel
+def _projection(zl: complex, zt: complex, a: complex) -> complex:
+    return zt + ((zl - zt) * a.conjugate()).real * a
 
 
 def desired_leader_position(zl: complex, params: ControlParams) -> complex:
@@ -155,15 +246,23 @@ def desired_leader_position(zl: complex, params: ControlParams) -> complex:
     is eq. 14 under the clockwise sign convention, i.e. the same projection, so one
     formula with a signed β_d serves both.
     """
-    a = approach_direction(params)
-    zt = point(params.target)
-    xl = ((zl - zt) * a.conjugate()).real
-    return zt + xl * a
+    return complex(_projection(complex(zl), point(params.target), approach_direction(params)))
 
 
 def orientation(zl: complex, params: ControlParams) -> complex:
     """The orientation controller of eq. 10: −k_l2^t (p_l − p_β)."""
     return -params.k_orientation * (zl - desired_leader_position(zl, params))
+
+
+@kernel
+def _approach_error(zl: complex, zt: complex, a: complex, r: float) -> float:
+    lead = zl - zt
+    beta = _projection(zl, zt, a) - zt
+    if abs(lead) < 1e-3 * r:
+        return 0.0
+    if beta == 0.0:  # on the perpendicular through the target
+        return np.pi / 2
+    return np.angle(lead / beta)
 
 
 def approach_error(zl: complex, params: ControlParams) -> float:
@@ -173,14 +272,8 @@ def approach_error(zl: complex, params: ControlParams) -> float:
     1e-3·r^τ of the target the angle is meaningless (both vectors vanish) and is
     reported as 0.
     """
-    zt = point(params.target)
-    lead = zl - zt
-    beta = desired_leader_position(zl, params) - zt
-    if abs(lead) < 1e-3 * params.reach_radius:
-        return 0.0
-    if beta == 0.0:  # on the perpendicular through the target
-        return math.pi / 2
-    return cmath.phase(lead / beta)
+    zt, a = point(params.target), approach_direction(params)
+    return float(_approach_error(complex(zl), zt, a, params.reach_radius))
 
 
 def obstacle_fields(
@@ -196,16 +289,64 @@ def obstacle_fields(
     u and of the velocity setpoint keeps the speed limit. Returns (None, None) when no
     robot is within range of any obstacle.
     """
-    if obstacles.count == 0:
-        return None, None
-    rb = params.obstacle_range
-    dist, offset, length = obstacles.clearance_raw(z)
-    within = dist <= rb
-    if not np.count_nonzero(within):
-        return None, None
-    normal = offset / np.maximum(length, 1e-12)
-    dcl = np.maximum(dist, MIN_DIST_FRACTION * rb)
-    mag = magnitude(dcl, rb, params.k_obs1, params.k_obs2) * within
-    repel = (mag * normal).sum(axis=1) - params.k_damp_obs * within.sum(axis=1) * v
-    rotation = (-1j * params.k_rotation) * (normal * within).sum(axis=1)
-    return repel, rotation
+    n = z.shape[0]
+    repel = np.empty(n, dtype=np.complex128)
+    rotation = np.empty(n, dtype=np.complex128)
+    o, p = obstacles, params
+    acted = obstacle_kernel(
+        np.ascontiguousarray(z, dtype=np.complex128),
+        np.ascontiguousarray(v, dtype=np.complex128),
+        np.ones(n, dtype=np.bool_),
+        o.centers,
+        o.radii,
+        o.seg_a,
+        o.seg_ab,
+        o.inv_ab,
+        p.obstacle_range,
+        p.k_obs1,
+        p.k_obs2,
+        p.k_damp_obs,
+        p.k_rotation,
+        repel,
+        rotation,
+    )
+    return (repel, rotation) if acted else (None, None)
+
+
+@kernel
+def obstacle_kernel(
+    z: ComplexArray,
+    v: ComplexArray,
+    active: BoolArray,
+    centers: ComplexArray,
+    radii: FloatArray,
+    seg_a: ComplexArray,
+    seg_ab: ComplexArray,
+    inv_ab: ComplexArray,
+    rb: float,
+    k1: float,
+    k2: float,
+    kv: float,
+    w: float,
+    repel: ComplexArray,
+    rotation: ComplexArray,
+) -> bool:
+    """:func:`obstacle_fields` into ``repel`` and ``rotation`` (zero for inactive
+    robots) with range r^β, gains k1, k2, damping kv and rotation w. True if any robot
+    is within range."""
+    n_obstacles = centers.shape[0] + seg_a.shape[0]
+    acted = False
+    for i in range(z.shape[0]):
+        push, normals, count = 0j, 0j, 0
+        if active[i]:
+            for m in range(n_obstacles):
+                d, offset, length = obstacle_offset(z[i], m, centers, radii, seg_a, seg_ab, inv_ab)
+                if d <= rb:
+                    normal = offset / max(length, 1e-12)
+                    push += magnitude(max(d, MIN_DIST_FRACTION * rb), rb, k1, k2) * normal
+                    normals += normal
+                    count += 1
+        repel[i] = push - kv * count * v[i]
+        rotation[i] = -1j * w * normals
+        acted |= count > 0
+    return acted

@@ -27,8 +27,8 @@ from __future__ import annotations
 import cmath
 
 import numpy as np
-from numpy.typing import NDArray
 
+from swarm_ctl.control.jit import kernel
 from swarm_ctl.control.params import Circle, ControlParams, FloatArray, Obstacle, Polyline
 from swarm_ctl.control.plane import ComplexArray, point, to_xy
 
@@ -56,15 +56,22 @@ def formation_heading(zl: complex, params: ControlParams) -> complex:
     r^τ it blends linearly into a = (cos β_d, sin β_d), and inside r^τ it is a.
     """
     a = cmath.exp(1j * params.approach_angle)
-    rel = point(params.target) - zl
+    return heading(complex(zl), point(params.target), a, params.reach_radius)
+
+
+@kernel
+def heading(zl: complex, zt: complex, a: complex, r: float) -> complex:
+    """:func:`formation_heading` with the target zt, approach direction a and r^τ given."""
+    rel = zt - zl
     dist = abs(rel)
-    r = params.reach_radius
     if dist <= r:
         return a
     w = min(1.0, (dist - r) / r)
     h = w * rel / dist + (1.0 - w) * a
     norm = abs(h)
-    return a if norm < 1e-9 else h / norm  # exactly opposed halfway: keep a
+    if norm < 1e-9:  # exactly opposed halfway: keep a
+        return a
+    return h / norm
 
 
 def formation_direction(zl: complex, params: ControlParams) -> complex:
@@ -83,7 +90,7 @@ def formation_nodes(
 
 
 class ObstacleSet:
-    """Obstacles compiled into complex arrays once, so a step costs few numpy calls.
+    """Obstacles compiled into complex arrays once, the form the kernels read.
 
     Circles are (centre, radius) arrays; polylines are padded to the same number of
     segments by repeating their last segment (a repeated segment yields the same
@@ -95,7 +102,7 @@ class ObstacleSet:
         lines = [o for o in obstacles if isinstance(o, Polyline)]
         self.count = len(circles) + len(lines)
         self.centers = np.array([point(c.center) for c in circles], dtype=np.complex128)
-        self.radii = np.array([c.radius for c in circles], dtype=np.float64)
+        self.radii = np.array([c.radius for c in circles], dtype=np.float64).reshape(-1)
         n_seg = max((len(p.points) - 1 for p in lines), default=0)
         a = np.zeros((len(lines), n_seg), dtype=np.complex128)
         b = np.zeros((len(lines), n_seg), dtype=np.complex128)
@@ -108,10 +115,8 @@ class ObstacleSet:
             b[m] = np.concatenate([pts[1:], np.repeat(pts[-1], pad)])
         self.seg_a = a
         self.seg_ab = b - a
-        self._base: dict[int, NDArray[np.int64]] = {}
-        self._conj_ab_over_len2 = np.conj(self.seg_ab) / np.maximum(
-            np.abs(self.seg_ab) ** 2, 1e-300
-        )
+        #: conj(b − a)/‖b − a‖²: the projection of p − a onto a segment is Re((p − a)·this)
+        self.inv_ab = np.conj(self.seg_ab) / np.maximum(np.abs(self.seg_ab) ** 2, 1e-300)
 
     def clearance(self, z: ComplexArray) -> tuple[FloatArray, ComplexArray]:
         """Distance d_i^o (N, M) to each obstacle's closest point, and the unit n_i^o.
@@ -127,36 +132,59 @@ class ObstacleSet:
         """(d_i^o, p_i − p_o, ‖p_i − p_o‖), leaving the normalisation to the caller so a
         step with every robot out of range never pays for it. For a circle the offset
         is taken from the centre (the normal is the same) and d = ‖offset‖ − radius."""
-        parts: list[tuple[FloatArray, ComplexArray, FloatArray]] = []
-        if self.radii.size:
-            rel = z[:, None] - self.centers
-            dc = np.abs(rel)
-            parts.append((dc - self.radii, rel, dc))
-        if self.seg_a.size:
-            d, relp = self._polyline_clearance(z)
-            parts.append((d, relp, d))
-        if len(parts) == 1:
-            return parts[0]
-        dists, offsets, lengths = zip(*parts, strict=True)
-        return (
-            np.concatenate(dists, axis=1),
-            np.concatenate(offsets, axis=1),
-            np.concatenate(lengths, axis=1),
-        )
+        z = np.ascontiguousarray(z, dtype=np.complex128)
+        return clearance_kernel(z, self.centers, self.radii, self.seg_a, self.seg_ab, self.inv_ab)
 
-    def _polyline_clearance(self, z: ComplexArray) -> tuple[FloatArray, ComplexArray]:
-        ap = z[:, None, None] - self.seg_a
-        t = (ap * self._conj_ab_over_len2).real
-        np.clip(t, 0.0, 1.0, out=t)
-        rel = ap - t * self.seg_ab
-        dist = np.abs(rel)
-        n_seg = self.seg_a.shape[1]
-        if n_seg == 1:
-            return dist[:, :, 0], rel[:, :, 0]
-        best = np.argmin(dist, axis=2)
-        n, p = best.shape
-        base = self._base.get(n)
-        if base is None:
-            base = self._base.setdefault(n, n_seg * np.arange(n * p).reshape(n, p))
-        flat = best + base
-        return dist.reshape(-1)[flat], rel.reshape(-1)[flat]
+
+@kernel
+def obstacle_offset(
+    zi: complex,
+    m: int,
+    centers: ComplexArray,
+    radii: FloatArray,
+    seg_a: ComplexArray,
+    seg_ab: ComplexArray,
+    inv_ab: ComplexArray,
+) -> tuple[float, complex, float]:
+    """(d, p_i − p_o, ‖p_i − p_o‖) of point zi against obstacle m (circles first).
+
+    A polyline's closest point is the closest over its segments: the point's
+    projection onto each segment, clamped to the segment (the first one wins a tie).
+    """
+    n_circles = centers.shape[0]
+    if m < n_circles:
+        rel = zi - centers[m]
+        length = abs(rel)
+        return length - radii[m], rel, length
+    line = m - n_circles
+    best, best_rel = np.inf, 0j
+    for s in range(seg_a.shape[1]):
+        ap = zi - seg_a[line, s]
+        t = min(max((ap * inv_ab[line, s]).real, 0.0), 1.0)
+        rel = ap - t * seg_ab[line, s]
+        d = abs(rel)
+        if d < best:
+            best, best_rel = d, rel
+    return best, best_rel, best
+
+
+@kernel
+def clearance_kernel(
+    z: ComplexArray,
+    centers: ComplexArray,
+    radii: FloatArray,
+    seg_a: ComplexArray,
+    seg_ab: ComplexArray,
+    inv_ab: ComplexArray,
+) -> tuple[FloatArray, ComplexArray, FloatArray]:
+    """:meth:`ObstacleSet.clearance_raw` for every point of z against every obstacle."""
+    n, m_total = z.shape[0], centers.shape[0] + seg_a.shape[0]
+    dist = np.empty((n, m_total))
+    offset = np.empty((n, m_total), dtype=np.complex128)
+    length = np.empty((n, m_total))
+    for i in range(n):
+        for m in range(m_total):
+            dist[i, m], offset[i, m], length[i, m] = obstacle_offset(
+                z[i], m, centers, radii, seg_a, seg_ab, inv_ab
+            )
+    return dist, offset, length

@@ -33,34 +33,29 @@ import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
+from swarm_ctl.control import params as P
 from swarm_ctl.control.assignment import (
     INACTIVE,
-    Assignment,
     BranchArray,
-    assign,
-    gain_tables,
-    node_attraction,
-    predecessor,
+    assign_kernel,
+    node_attraction_kernel,
 )
 from swarm_ctl.control.fields import (
-    approach_error,
-    obstacle_fields,
-    orientation,
-    repulsion,
-    target_attraction,
+    _approach_error,
+    _projection,
+    _target_attraction,
+    obstacle_kernel,
+    repulsion_kernel,
 )
-from swarm_ctl.control.geometry import (
-    ObstacleSet,
-    formation_direction,
-    leader_node_index,
-    node_offsets,
-)
+from swarm_ctl.control.geometry import ObstacleSet, heading, leader_node_index
+from swarm_ctl.control.jit import kernel
 from swarm_ctl.control.leader import LeaderChanged, LeaderMemory, update_leader
-from swarm_ctl.control.params import ControlParams, FloatArray
+from swarm_ctl.control.params import ControlParams, FloatArray, pack
 from swarm_ctl.control.plane import ComplexArray, to_complex, to_xy
 
 BoolArray = NDArray[np.bool_]
@@ -97,9 +92,9 @@ class ControllerMemory:
     formed: bool = False
 
 
-@dataclass(frozen=True)
-class StepResult:
-    """The outcome of one control step for N vehicles.
+class StepResult(NamedTuple):
+    """The outcome of one control step for N vehicles (a NamedTuple: built every step,
+    and a frozen dataclass costs several µs to construct).
 
     u: (N,2) saturated total control input (acceleration); zeros for dropped vehicles.
     terms: name → (N,2) unsaturated field terms (see :data:`TERMS`); obstacle includes
@@ -128,45 +123,29 @@ class StepResult:
 
 def saturate(vec: FloatArray, limit: float) -> FloatArray:
     """Scale each (N,2) row down to norm ≤ limit, keeping its direction."""
-    return to_xy(saturate_complex(to_complex(vec), limit))
+    z = to_complex(vec).copy()
+    saturate_kernel(z, limit)
+    return to_xy(z)
 
 
-def saturate_complex(z: ComplexArray, limit: float) -> ComplexArray:
-    """:func:`saturate` on complex vectors."""
-    norm = np.abs(z)
-    if norm.max() <= limit:
-        return z
-    result: ComplexArray = z * np.minimum(1.0, limit / np.maximum(norm, 1e-300))
-    return result
+@kernel
+def saturate_kernel(z: ComplexArray, limit: float) -> None:
+    """:func:`saturate` in place on complex vectors."""
+    for i in range(z.shape[0]):
+        norm = abs(z[i])
+        if norm > limit:
+            z[i] *= limit / norm
 
 
 class Terms(Mapping[str, FloatArray]):
-    """Field terms per vehicle, converted to (N,2) only when looked at.
+    """Field terms per vehicle as (N,2) views of one (6, N) complex array (rows in
+    :data:`TERMS` order); terms that did not act are zero rows."""
 
-    Building six (N,2) arrays every step would cost more than the law itself for
-    small swarms, and the flight controller only reads them at the log rate. Terms
-    that did not act are stored as None (zeros); the leader-only terms as scalars.
-    """
-
-    def __init__(
-        self,
-        n: int,
-        arrays: dict[str, ComplexArray | None],
-        leader: int = -1,
-        leader_terms: dict[str, complex] | None = None,
-    ) -> None:
-        self._n = n
-        self._arrays = arrays
-        self._leader = leader
-        self._leader_terms = leader_terms or {}
+    def __init__(self, rows: ComplexArray) -> None:
+        self._rows = rows
 
     def __getitem__(self, name: str) -> FloatArray:
-        if name in self._leader_terms:
-            out = np.zeros(self._n, dtype=np.complex128)
-            out[self._leader] = self._leader_terms[name]
-            return to_xy(out)
-        arr = self._arrays[name]
-        return np.zeros((self._n, 2)) if arr is None else to_xy(arr)
+        return to_xy(self._rows[TERMS.index(name)])
 
     def __iter__(self) -> Iterator[str]:
         return iter(TERMS)
@@ -185,22 +164,24 @@ def velocity_setpoint(
     setpoint is continuous, its rate never exceeds max_accel and its norm never
     exceeds max_speed; initialise it with the measured velocity when a vehicle joins.
     """
-    v = velocity_setpoint_complex(to_complex(v_cmd_prev), to_complex(u), dt, params)
-    return to_xy(v).copy()
+    v = to_complex(v_cmd_prev).copy()
+    setpoint_kernel(v, to_complex(u), dt, params.max_accel, params.max_speed)
+    return to_xy(v)
 
 
-def velocity_setpoint_complex(
-    v_cmd_prev: ComplexArray,
-    u: ComplexArray,
-    dt: float,
-    params: ControlParams,
-    *,
-    u_saturated: bool = False,
-) -> ComplexArray:
-    """:func:`velocity_setpoint` on complex vectors (the simulator's hot path);
-    ``u_saturated`` skips re-saturating a u that comes straight from a step."""
-    accel = u if u_saturated else saturate_complex(u, params.max_accel)
-    return saturate_complex(v_cmd_prev + accel * dt, params.max_speed)
+@kernel
+def setpoint_kernel(
+    v_cmd: ComplexArray, u: ComplexArray, dt: float, max_accel: float, max_speed: float
+) -> None:
+    """:func:`velocity_setpoint` in place on the complex setpoints ``v_cmd``."""
+    for i in range(v_cmd.shape[0]):
+        accel = u[i]
+        norm = abs(accel)
+        if norm > max_accel:
+            accel *= max_accel / norm
+        v = v_cmd[i] + accel * dt
+        speed = abs(v)
+        v_cmd[i] = v * (max_speed / speed) if speed > max_speed else v
 
 
 class Controller:
@@ -218,27 +199,26 @@ class Controller:
             )
         self.params = params
         self.obstacles = ObstacleSet(params.obstacles)
-        self._offsets: dict[int, FloatArray] = {}
-        self._preds: dict[int, IntArray] = {}
-        self._gains = gain_tables(params)
+        self._packed = pack(params)
+        self.warm_up()
 
     def initial_memory(self) -> ControllerMemory:
         """Memory before the first step (no leader yet: the first step elects one)."""
         return ControllerMemory()
 
-    def _node_offsets(self, n_nodes: int) -> FloatArray:
-        offs = self._offsets.get(n_nodes)
-        if offs is None:
-            offs = node_offsets(self.params.shape, n_nodes) * self.params.spacing
-            self._offsets[n_nodes] = offs
-        return offs
+    def warm_up(self) -> None:
+        """Load (or, on a machine's first run, compile) every kernel a step and the
+        setpoint rule use, on a throw-away state.
 
-    def _pred_table(self, n_nodes: int, leader_node: int) -> IntArray:
-        table = self._preds.get(n_nodes)
-        if table is None:
-            table = predecessor(np.arange(n_nodes), leader_node)
-            self._preds[n_nodes] = table
-        return table
+        numba compiles on first call; a flight controller must not discover that in
+        the middle of its 20 Hz loop (a 10 s stall is an offboard-loss failsafe on
+        every vehicle), so every controller runs this when it is built, and ``fly``
+        builds one in a worker thread before it connects. Once loaded, it costs one
+        step.
+        """
+        pos = np.array([[0.0, 0.0], [1.0, 1.0]])
+        res, _ = self.step(self.initial_memory(), pos, np.zeros((2, 2)), np.ones(2, bool), 0.0)
+        velocity_setpoint(np.zeros((2, 2)), res.u, 0.05, self.params)
 
     def step(
         self,
@@ -260,72 +240,102 @@ class Controller:
         leader = lmem.leader
         if leader < 0:
             return _idle(z.shape[0]), ControllerMemory(lmem, False)
-        u, terms, nodes, asg, lead_node, zl = self._law(z, v, active, leader)
-        formed, fevents = _formation_events(memory.formed, asg.formation_error, t, self.params)
+        o = self.obstacles
+        rows, node_of, branch, error, alpha, n_nodes, lead_node = law_kernel(
+            z, v, active, leader, self._packed, o.centers, o.radii, o.seg_a, o.seg_ab, o.inv_ab
+        )
+        formed, fevents = _formation_events(memory.formed, error, t, self.params)
         if lmem is memory.leader and formed == memory.formed:
             new_memory = memory
         else:
             new_memory = ControllerMemory(lmem, formed)
         result = StepResult(
-            u=to_xy(u),
-            terms=terms,
-            nodes=to_xy(nodes),
-            node_of=asg.node_of,
-            branch=asg.branch,
+            u=to_xy(rows[ROW_U]),
+            terms=Terms(rows[: len(TERMS)]),
+            nodes=to_xy(rows[ROW_NODES, :n_nodes]),
+            node_of=node_of,
+            branch=branch,
             leader=leader,
             leader_node=lead_node,
-            alpha=approach_error(zl, self.params),
-            formation_error=asg.formation_error,
+            alpha=alpha,
+            formation_error=error,
             events=events + fevents,
         )
         return result, new_memory
 
-    def _law(
-        self, z: ComplexArray, v: ComplexArray, active: BoolArray, leader: int
-    ) -> tuple[ComplexArray, Terms, ComplexArray, Assignment, int, complex]:
-        p = self.params
-        n = z.shape[0]
-        all_active = np.count_nonzero(active) == n
-        n_nodes = n if all_active else int(np.count_nonzero(active))
-        zl, vl = complex(z[leader]), complex(v[leader])
-        direction = formation_direction(zl, p)
-        nodes = zl + self._node_offsets(n_nodes) * direction
-        lead_node = leader_node_index(p.shape, n_nodes)
-        follower = active.copy()
-        follower[leader] = False
-        preds = self._pred_table(n_nodes, lead_node)
-        asg = assign(
-            z,
-            active,
-            leader,
-            zl,
-            direction,
-            n_nodes,
-            lead_node,
-            p,
-            follower=follower,
-            pred_table=preds,
-        )
-        node = node_attraction(z, v, asg, nodes, vl, p, self._gains)
-        rep = repulsion(z, v, follower, p)
-        u = node + rep if rep is not None else node.copy()
-        obs, rot = obstacle_fields(z, v, self.obstacles, p)
-        if obs is not None and rot is not None:
-            if not all_active:
-                obs, rot = obs * active, rot * active
-            u += obs + rot
-        target, orient = target_attraction(zl, vl, p), orientation(zl, p)
-        u[leader] += target + orient
-        u = saturate_complex(u, p.max_accel)
-        if not all_active:
-            u = u * active
-        terms = Terms(
-            n,
-            {"node": node, "repulsion": rep, "obstacle": obs, "rotation": rot},
-            leader,
-            {"target": target, "orientation": orient},
-        )
-        return u, terms, nodes, asg, lead_node, zl
+
+#: Rows of the kernel's output block after the six terms.
+ROW_U, ROW_NODES = len(TERMS), len(TERMS) + 1
+
+
+@kernel
+def law_kernel(
+    z: ComplexArray,
+    v: ComplexArray,
+    active: BoolArray,
+    leader: int,
+    p: FloatArray,
+    centers: ComplexArray,
+    radii: FloatArray,
+    seg_a: ComplexArray,
+    seg_ab: ComplexArray,
+    inv_ab: ComplexArray,
+) -> tuple[ComplexArray, IntArray, BranchArray, float, float, int, int]:
+    """Eq. 21 for every vehicle, given the leader; ``p`` is :func:`pack`.
+
+    Returns (rows, node_of, branch, formation error, α, n_nodes, leader's node) where
+    rows is one (8, N) block: the six terms in :data:`TERMS` order, then u, then the
+    nodes (first n_nodes entries) — one array to hand back instead of eight.
+    """
+    n = z.shape[0]
+    n_nodes = 0
+    for i in range(n):
+        n_nodes += active[i]
+    lead_node = n_nodes // 2 if p[P.P_CENTRED] > 0.5 else 0  # eq. 4–6
+    zl, vl = z[leader], v[leader]
+    zt = complex(p[P.P_TARGET_X], p[P.P_TARGET_Y])
+    a = complex(p[P.P_APPROACH_X], p[P.P_APPROACH_Y])
+    turn = complex(p[P.P_TURN_X], p[P.P_TURN_Y])
+    direction = heading(zl, zt, a, p[P.P_REACH]) * turn  # n_ld (eq. 2–4)
+    rows = np.zeros((ROW_NODES + 1, n), dtype=np.complex128)
+    nodes = rows[ROW_NODES, :n_nodes]
+    pred_table = np.empty(n_nodes, dtype=np.int64)
+    for m in range(n_nodes):
+        nodes[m] = zl + (m - lead_node) * p[P.P_SPACING] * direction
+        pred_table[m] = m - np.sign(m - lead_node)  # one step closer to the leader
+    node_of = np.empty(n, dtype=np.int64)
+    branch = np.empty(n, dtype=np.int8)
+    goal = np.empty(n, dtype=np.int64)
+    occupied = np.empty(n_nodes, dtype=np.bool_)
+    error = assign_kernel(
+        z, active, leader, zl, direction, lead_node, p[P.P_SPACING], pred_table,
+        node_of, branch, goal, occupied,
+    )  # fmt: skip
+    node_attraction_kernel(
+        z, v, branch, goal, nodes, vl,
+        p[P.P_K_HOLD], p[P.P_K_ADVANCE], p[P.P_K_FREE], p[P.P_KD_NODE], rows[0],
+    )  # fmt: skip
+    receivers = active.copy()
+    receivers[leader] = False
+    repulsion_kernel(
+        z, v, receivers, p[P.P_REP_RADIUS],
+        p[P.P_K_REP1], p[P.P_K_REP2], p[P.P_KD_REP], p[P.P_RADIAL] > 0.5, rows[1],
+    )  # fmt: skip
+    obstacle_kernel(
+        z, v, active, centers, radii, seg_a, seg_ab, inv_ab,
+        p[P.P_OBS_RANGE], p[P.P_K_OBS1], p[P.P_K_OBS2], p[P.P_KD_OBS], p[P.P_K_ROT],
+        rows[2], rows[3],
+    )  # fmt: skip
+    rows[4, leader] = _target_attraction(
+        zl, vl, zt, p[P.P_K_TARGET], p[P.P_KD_TARGET], p[P.P_REACH]
+    )
+    rows[5, leader] = -p[P.P_K_ORIENT] * (zl - _projection(zl, zt, a))
+    u = rows[ROW_U]
+    for i in range(n):
+        u[i] = rows[0, i] + rows[1, i] + rows[2, i] + rows[3, i] + rows[4, i] + rows[5, i]
+    saturate_kernel(u, p[P.P_MAX_ACCEL])
+    alpha = _approach_error(zl, zt, a, p[P.P_REACH])
+    return rows, node_of, branch, error, alpha, n_nodes, lead_node
 
 
 def _sanitise(
@@ -335,7 +345,7 @@ def _sanitise(
     dropped and moved far away from everything so they neither count nor repel."""
     z = to_complex(pos)
     v = to_complex(vel)
-    active = np.asarray(active, dtype=np.bool_)
+    active = np.ascontiguousarray(active, dtype=np.bool_)  # one array type: one compile
     if cmath.isfinite(np.vdot(z, v)):  # any NaN/inf in either makes the sum non-finite
         return z, v, active
     bad = ~np.isfinite(z)
@@ -348,7 +358,7 @@ def _sanitise(
 def _idle(n: int) -> StepResult:
     return StepResult(
         u=np.zeros((n, 2)),
-        terms=Terms(n, dict.fromkeys(TERMS)),
+        terms=Terms(np.zeros((len(TERMS), n), dtype=np.complex128)),
         nodes=np.zeros((0, 2)),
         node_of=np.full(n, -1, dtype=np.int64),
         branch=np.full(n, INACTIVE, dtype=np.int8),

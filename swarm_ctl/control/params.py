@@ -87,3 +87,82 @@ class ControlParams:
     def active_radius(self) -> float:
         """r_a = d / 2 (Definition 1)."""
         return self.spacing / 2.0
+
+
+# --- the same numbers as one float64 vector, for the compiled kernels -----------------
+# A kernel call pays a type check per argument; one vector instead of ~25 scalars keeps
+# that cost flat. Kernels index it with these names (numba folds them to constants).
+(
+    P_SPACING,
+    P_REP_RADIUS,
+    P_TARGET_X,
+    P_TARGET_Y,
+    P_APPROACH_X,
+    P_APPROACH_Y,
+    P_REACH,
+    P_TURN_X,
+    P_TURN_Y,
+    P_K_TARGET,
+    P_K_ORIENT,
+    P_K_REP1,
+    P_K_REP2,
+    P_K_OBS1,
+    P_K_OBS2,
+    P_K_HOLD,
+    P_K_ADVANCE,
+    P_K_FREE,
+    P_KD_NODE,
+    P_KD_TARGET,
+    P_KD_REP,
+    P_KD_OBS,
+    P_K_ROT,
+    P_OBS_RANGE,
+    P_MAX_SPEED,
+    P_MAX_ACCEL,
+    P_RADIAL,
+    P_CENTRED,
+    P_SIZE,
+) = range(29)
+
+
+def pack(params: ControlParams) -> FloatArray:
+    """``params`` as the float64 vector the kernels read (see the ``P_*`` indices).
+
+    Angles enter as unit vectors: the approach direction a = (cos β_d, sin β_d) and
+    the formation turn (cos δ_d, sin δ_d).
+    """
+    p = params
+    values = {
+        P_SPACING: p.spacing,
+        P_REP_RADIUS: p.repulsion_radius,
+        P_TARGET_X: p.target[0],
+        P_TARGET_Y: p.target[1],
+        P_APPROACH_X: np.cos(p.approach_angle),
+        P_APPROACH_Y: np.sin(p.approach_angle),
+        P_REACH: p.reach_radius,
+        P_TURN_X: np.cos(p.angle),
+        P_TURN_Y: np.sin(p.angle),
+        P_K_TARGET: p.k_target,
+        P_K_ORIENT: p.k_orientation,
+        P_K_REP1: p.k_rep1,
+        P_K_REP2: p.k_rep2,
+        P_K_OBS1: p.k_obs1,
+        P_K_OBS2: p.k_obs2,
+        P_K_HOLD: p.k_node_hold,
+        P_K_ADVANCE: p.k_node_advance,
+        P_K_FREE: p.k_node_free,
+        P_KD_NODE: p.k_damp_node,
+        P_KD_TARGET: p.k_damp_target,
+        P_KD_REP: p.k_damp_rep,
+        P_KD_OBS: p.k_damp_obs,
+        P_K_ROT: p.k_rotation,
+        P_OBS_RANGE: p.obstacle_range,
+        P_MAX_SPEED: p.max_speed,
+        P_MAX_ACCEL: p.max_accel,
+        P_RADIAL: 1.0 if p.repulsion_damping == "radial" else 0.0,
+        P_CENTRED: 1.0 if p.shape == "centred" else 0.0,
+    }
+    vec = np.empty(P_SIZE, dtype=np.float64)
+    for index, value in values.items():
+        vec[index] = value
+    return vec

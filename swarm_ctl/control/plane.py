@@ -1,11 +1,10 @@
 """Points of the plane as complex numbers z = x + i·y, the core's internal currency.
 
-Why: every planar vector operation becomes one numpy call on one (N,) array instead
-of two calls (or an einsum) on an (N,2) array, and a control step for 9 vehicles is
-dominated by the ~1 µs fixed cost of each numpy call. Rotation by 90° clockwise is
-multiplication by −i, projection onto a unit direction e is ``(z · conj(e)).real``,
-and ``abs`` is the Euclidean norm. Conversions are free views for contiguous float64
-(N,2) arrays.
+Why: a planar vector is one value, so the kernels read like the paper's vector
+equations. Rotation by 90° clockwise is multiplication by −i, projection onto a unit
+direction e is ``(z · conj(e)).real``, and ``abs`` is the Euclidean norm. numba
+compiles complex arithmetic to the same float operations as hand-written x/y code.
+Conversions are free views for contiguous float64 (N,2) arrays.
 """
 
 from __future__ import annotations

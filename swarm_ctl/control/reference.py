@@ -1,9 +1,9 @@
 """The control law written as a plain per-vehicle Python loop: oracle and baseline.
 
 This is the straightforward reading of the paper — for each robot, loop over the
-other robots, the nodes and the obstacles — with none of the vectorised core's
+other robots, the nodes and the obstacles — with none of the compiled core's
 shortcuts (no complex numbers, no projection trick for the closest node, no
-searchsorted for the closest free node, no k-d tree). It exists for two reasons:
+free-neighbour tables for the closest free node, no neighbour grid). It exists for two reasons:
 
 - tests compare :class:`swarm_ctl.control.Controller` against it on random states;
 - ``benchmarks/bench_control.py`` times it as the baseline of the speed-up ratio.

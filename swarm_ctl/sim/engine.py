@@ -26,7 +26,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from swarm_ctl.control import Controller, ControlParams, Event
-from swarm_ctl.control.law import velocity_setpoint_complex
+from swarm_ctl.control.jit import kernel
+from swarm_ctl.control.law import setpoint_kernel
 from swarm_ctl.control.params import FloatArray
 from swarm_ctl.control.plane import ComplexArray, to_complex
 
@@ -144,10 +145,10 @@ def simulate(
             rec.add(t, pos, vel, v_cmd, res.leader, active, res.alpha, res.formation_error)
         if k == steps:
             break
-        vc[:] = velocity_setpoint_complex(vc, to_complex(res.u), dt, params, u_saturated=True)
+        setpoint_kernel(vc, to_complex(res.u), dt, params.max_accel, params.max_speed)
         if dropping:
             vc[~active] *= decay  # a dropped vehicle is told nothing and slows down
-        _advance(z, v, vc, dt, lag, decay)
+        advance(z, v, vc, dt, lag, decay)
         if progress is not None and k % tick == 0:
             progress(t, duration)
     if progress is not None:
@@ -168,15 +169,17 @@ def simulate(
     )
 
 
-def _advance(
+@kernel
+def advance(
     z: ComplexArray, v: ComplexArray, vc: ComplexArray, dt: float, lag: float, decay: float
 ) -> None:
     """Exact motion over one period for a constant setpoint, in place: ideal (v = v_cmd)
-    or first-order lag τ v̇ = v_cmd − v."""
-    if lag <= 0.0:
-        z += vc * dt
-        v[:] = vc
-        return
-    gap = v - vc
-    z += vc * dt + gap * (lag * (1.0 - decay))
-    v[:] = vc + gap * decay
+    or first-order lag τ v̇ = v_cmd − v (decay = e^(−dt/τ))."""
+    for i in range(z.shape[0]):
+        if lag <= 0.0:
+            z[i] += vc[i] * dt
+            v[i] = vc[i]
+        else:
+            gap = v[i] - vc[i]
+            z[i] += vc[i] * dt + gap * (lag * (1.0 - decay))
+            v[i] = vc[i] + gap * decay

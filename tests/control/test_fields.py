@@ -44,16 +44,54 @@ def test_repulsion_zero_beyond_radius_and_masked_receivers() -> None:
     assert f is not None and f[0] == 0 and f[1].real > 0
 
 
-def test_repulsion_tree_matches_dense(monkeypatch: pytest.MonkeyPatch) -> None:
+def _dense_and_grid(z: np.ndarray, v: np.ndarray, radial: bool = False) -> tuple:
+    """(dense all-pairs force, grid force, whether each saw a pair) for one state."""
+    dense, grid = np.empty_like(z), np.empty_like(z)
+    args = (59.5, 80.0, 12.0, 1.4, radial)
+    acted_dense = F.repulsion_kernel(z, v, np.ones(z.shape[0], bool), *args, dense)
+    grid[:] = 0
+    acted_grid = F._grid_repulsion(z, v, *args, grid)
+    return dense, grid, acted_dense, acted_grid
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_grid_neighbours_match_all_pairs(seed: int) -> None:
+    """The uniform grid finds exactly the pairs the all-pairs loop finds: random
+    swarms, tight clusters, points on cell borders, coincident robots, far outliers."""
+    rng = np.random.default_rng(seed)
+    n = 120
+    pos = rng.uniform(-400, 300, (n, 2))
+    pos[:20] = rng.normal(50, 20, (20, 2))  # a tight cluster
+    pos[20:30] = 59.5 * rng.integers(-3, 3, (10, 2))  # exactly on cell corners
+    pos[30] = pos[31]  # two coincident robots
+    pos[32] = (1e9, 1e9 + 1e7)  # a dropped robot moved far away (see law._sanitise)
+    z = to_complex(pos).copy()
+    v = to_complex(rng.normal(0, 3, (n, 2))).copy()
+    for radial in (False, True):
+        dense, grid, acted_dense, acted_grid = _dense_and_grid(z, v, radial)
+        assert acted_dense and acted_grid
+        np.testing.assert_allclose(grid, dense, rtol=1e-9, atol=1e-9)
+
+
+def test_grid_path_is_used_for_large_swarms_and_agrees_with_the_loop() -> None:
+    """Above DENSE_MAX robots :func:`repulsion` takes the grid path; compare it with
+    the plain per-robot reference loop's repulsion sum for a few robots."""
     p = params()
-    rng = np.random.default_rng(3)
-    pos = rng.uniform(0, 300, (60, 2))
-    vel = rng.normal(0, 3, (60, 2))
-    z, v = to_complex(pos), to_complex(vel)
-    dense = F._repulsion_dense(z, v, p)
-    tree = F._repulsion_tree(z, v, p)
-    assert dense is not None and tree is not None
-    np.testing.assert_allclose(tree, dense, rtol=1e-9, atol=1e-9)
+    rng = np.random.default_rng(7)
+    n = F.DENSE_MAX + 72
+    pos = rng.uniform(0, 900, (n, 2))
+    z = to_complex(pos).copy()
+    v = np.zeros(n, complex)
+    f = F.repulsion(z, v, None, p)
+    assert f is not None
+    rr = p.repulsion_radius
+    for i in (0, 5, n - 1):
+        want = 0j
+        for j in range(n):
+            d = z[i] - z[j]
+            if j != i and abs(d) <= rr:
+                want += F.magnitude(abs(d), rr, p.k_rep1, p.k_rep2) * d / abs(d)
+        assert f[i] == pytest.approx(want, abs=1e-9)
 
 
 def test_target_attraction_eq11_outside_and_inside() -> None:
@@ -152,6 +190,7 @@ def test_radial_damping_ignores_sliding_and_damps_closing() -> None:
     f = F.repulsion(z, closing, None, p)
     assert f is not None
     assert f[0] == pytest.approx(complex(-354.0014690 - 1.4 * 2, 0.0), abs=1e-6)
-    # the tree path agrees
-    ft = F._repulsion_tree(z, closing, p)
-    assert ft is not None and ft == pytest.approx(f)
+    # the grid path agrees
+    fg = np.zeros(2, complex)
+    assert F._grid_repulsion(z, closing, 59.5, 80.0, 12.0, 1.4, True, fg)
+    assert fg == pytest.approx(f)

@@ -17,6 +17,7 @@ from swarm_ctl.control import (
     step,
     velocity_setpoint,
 )
+from swarm_ctl.control.fields import DENSE_MAX
 from swarm_ctl.control.params import Obstacle
 from swarm_ctl.control.reference import reference_law
 
@@ -122,8 +123,8 @@ def _random_states(
 
 @pytest.mark.parametrize("shape", ["row", "centred"])
 @pytest.mark.parametrize("seed", range(12))
-def test_vectorised_step_matches_the_per_vehicle_loop(shape: str, seed: int) -> None:
-    n = 7 + 9 * (seed % 4)  # 7 … 34: dense path; and one k-d tree size below
+def test_compiled_step_matches_the_per_vehicle_loop(shape: str, seed: int) -> None:
+    n = 7 + 9 * (seed % 4)  # 7 … 34: the all-pairs path; the grid path is below
     pos, vel, active, obs = _random_states(seed, n, obstacles=seed % 2 == 0)
     damping = "radial" if seed % 3 == 0 else "relative"
     p = params(shape=shape, target=(700.0, 350.0), obstacles=obs, repulsion_damping=damping)
@@ -136,8 +137,8 @@ def test_vectorised_step_matches_the_per_vehicle_loop(shape: str, seed: int) -> 
 
 
 @pytest.mark.parametrize("damping", ["relative", "radial"])
-def test_vectorised_step_matches_the_loop_on_the_tree_path(damping: str) -> None:
-    pos, vel, active, obs = _random_states(99, 120, obstacles=True)
+def test_compiled_step_matches_the_loop_on_the_grid_path(damping: str) -> None:
+    pos, vel, active, obs = _random_states(99, DENSE_MAX + 40, obstacles=True)
     p = params(target=(700.0, 350.0), obstacles=obs, repulsion_damping=damping)
     ctrl = Controller(p)
     res, _ = ctrl.step(ctrl.initial_memory(), pos, vel, active, 0.0)

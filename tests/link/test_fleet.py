@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
-import pymap3d
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl import px4, supervisor
 from swarm_ctl.fleet import FleetState
+from swarm_ctl.geo import MapProjection
 
 HOME = (47.397742, 8.545594, 488.0)
 
@@ -45,7 +45,9 @@ def test_vehicle_frame_is_placed_in_the_mission_frame() -> None:
     """A vehicle booted 30 m east, 40 m north of home reports local (0,0) there."""
     fleet = FleetState(np.array([1]), HOME)
     mav = mk(1)
-    lat, lon, alt = pymap3d.enu2geodetic(30.0, 40.0, 0.0, *HOME)
+    # what PX4 would report: its spherical reprojection (north 40, east 30), same altitude
+    lat, lon = MapProjection(HOME[0], HOME[1]).reproject(40.0, 30.0)
+    alt = HOME[2]
     # home of the vehicle = its boot point = local origin
     feed(
         fleet,

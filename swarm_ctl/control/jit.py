@@ -1,0 +1,68 @@
+"""How the core's hot loops are compiled: numba, ahead of the first step, cached on disk.
+
+Why compiled loops rather than numpy calls: a control step for 9 vehicles is about 90
+numpy calls on arrays of 9, and each call costs ~1 µs of interpreter and dispatch
+overhead whatever its size, so the vectorised step sat at 60–180 µs where the law's
+arithmetic is a few hundred flops. A compiled per-vehicle loop pays that overhead once
+per step; at 1,000 vehicles it is also faster than numpy (no temporaries).
+
+- ``cache=True``: the machine code is stored on disk, so only the first run of a
+  given version of the kernels pays the ~15 s of compilation. numba keys each cached
+  function on its own file only, so a kernel would keep running the old machine code
+  of a kernel it calls from another file after that file changed. The cache
+  therefore lives in a directory named after a hash of every kernel source (and the
+  numba version): :func:`cache_dir`.
+- ``error_model="numpy"``: division by zero gives inf/NaN like numpy instead of
+  raising; the kernels guard every division that matters explicitly.
+- ``nogil=True``: a flight controller may run the step in a worker thread.
+
+:func:`kernel` keeps the decorated function's type for mypy (numba ships no stubs).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TypeVar, cast
+
+import numba
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+#: The packages whose modules define kernels (every kernel may call any other).
+KERNEL_PACKAGES = ("control", "sim")
+
+
+def cache_dir() -> Path:
+    """Where compiled kernels are cached: ``$NUMBA_CACHE_DIR`` (or the user cache,
+    ``~/.cache/swarm-ctl/numba``) / a hash of the kernel sources and numba's version.
+    Falls back to the temporary directory when the user cache is not writable."""
+    root = Path(__file__).resolve().parents[1]
+    digest = hashlib.sha256(numba.__version__.encode())
+    for package in KERNEL_PACKAGES:
+        for source in sorted((root / package).glob("*.py")):
+            digest.update(source.name.encode())
+            digest.update(source.read_bytes())
+    explicit = os.environ.get("NUMBA_CACHE_DIR")
+    xdg = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    base = Path(explicit) if explicit else Path(xdg) / "swarm-ctl" / "numba"
+    target = base / digest.hexdigest()[:16]
+    try:
+        target.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=target).close()
+    except OSError:
+        target = Path(tempfile.gettempdir()) / "swarm-ctl-numba" / target.name
+        target.mkdir(parents=True, exist_ok=True)
+    return target
+
+
+numba.config.CACHE_DIR = str(cache_dir())  # type: ignore[attr-defined]
+
+
+def kernel(fn: F) -> F:
+    """Compile ``fn`` with the core's numba settings (see the module docstring)."""
+    return cast(F, numba.njit(cache=True, nogil=True, error_model="numpy")(fn))
