@@ -181,6 +181,10 @@ class Flight:
         the ground (``refusal``) and the mission goes on if enough others are ready.
         """
         self._set_phase(Phase.CONNECT)
+        # the control kernels must be loaded before the 20 Hz loop needs them
+        # (Controller.warm_up; ``fly`` has done it before opening any link, so this
+        # is one step unless the flight is driven some other way)
+        await asyncio.to_thread(self.ctrl.warm_up)
         rows = list(range(self.fleet.n))
         timeout = self.m.flight.connect_timeout
         failures = await actions.gather_rows(

@@ -24,7 +24,7 @@ from __future__ import annotations
 import hashlib
 import os
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, TypeVar, cast
 
@@ -35,20 +35,25 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 #: The packages whose modules define kernels (every kernel may call any other).
 KERNEL_PACKAGES = ("control", "sim")
+#: The ``swarm_ctl`` package directory, which holds them.
+PACKAGE_ROOT = Path(__file__).resolve().parents[1]
 
 
-def cache_dir() -> Path:
+def cache_dir(
+    root: Path = PACKAGE_ROOT,
+    env: Mapping[str, str] = os.environ,
+) -> Path:
     """Where compiled kernels are cached: ``$NUMBA_CACHE_DIR`` (or the user cache,
-    ``~/.cache/swarm-ctl/numba``) / a hash of the kernel sources and numba's version.
-    Falls back to the temporary directory when the user cache is not writable."""
-    root = Path(__file__).resolve().parents[1]
+    ``~/.cache/swarm-ctl/numba``) / a hash of the kernel sources under ``root`` (the
+    ``swarm_ctl`` package) and numba's version. Falls back to the temporary directory
+    when that is not writable."""
     digest = hashlib.sha256(numba.__version__.encode())
     for package in KERNEL_PACKAGES:
         for source in sorted((root / package).glob("*.py")):
             digest.update(source.name.encode())
             digest.update(source.read_bytes())
-    explicit = os.environ.get("NUMBA_CACHE_DIR")
-    xdg = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    explicit = env.get("NUMBA_CACHE_DIR")
+    xdg = env.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
     base = Path(explicit) if explicit else Path(xdg) / "swarm-ctl" / "numba"
     target = base / digest.hexdigest()[:16]
     try:

@@ -200,7 +200,6 @@ class Controller:
         self.params = params
         self.obstacles = ObstacleSet(params.obstacles)
         self._packed = pack(params)
-        self.warm_up()
 
     def initial_memory(self) -> ControllerMemory:
         """Memory before the first step (no leader yet: the first step elects one)."""
@@ -212,9 +211,8 @@ class Controller:
 
         numba compiles on first call; a flight controller must not discover that in
         the middle of its 20 Hz loop (a 10 s stall is an offboard-loss failsafe on
-        every vehicle), so every controller runs this when it is built, and ``fly``
-        builds one in a worker thread before it connects. Once loaded, it costs one
-        step.
+        every vehicle), so ``fly`` runs this in a worker thread before it opens any
+        link. Once loaded, it costs one step.
         """
         pos = np.array([[0.0, 0.0], [1.0, 1.0]])
         res, _ = self.step(self.initial_memory(), pos, np.zeros((2, 2)), np.ones(2, bool), 0.0)
