@@ -16,6 +16,14 @@ from swarm_ctl.mission import Mission, MissionError, load_mission
 EXIT_BAD_INPUT = 2
 
 
+def _announce_compile() -> None:
+    """Say why a machine's first run pauses before it starts (numba compiling)."""
+    from swarm_ctl.control.jit import is_cached
+
+    if not is_cached():
+        click.echo("compiling the control kernels (first run of this version, ~15 s)", err=True)
+
+
 def _load_or_exit(path: str) -> Mission:
     try:
         return load_mission(path)
@@ -54,6 +62,7 @@ def simulate(mission: str, out: str | None, no_progress: bool) -> None:
     from swarm_ctl.sim import run_simulation
 
     m = _load_or_exit(mission)
+    _announce_compile()
     out_dir = Path(out) if out else Path("runs") / "simulate" / m.name
     metrics = run_simulation(m, out_dir, progress=not no_progress)
     click.echo(f"wrote {out_dir}/trajectory.csv, metrics.json and plots")
@@ -103,6 +112,7 @@ def fly(
     from swarm_ctl.fly import fly as fly_mission
 
     m = _load_or_exit(mission)
+    _announce_compile()
     stamp = time.strftime("%Y%m%d-%H%M%S")
     out = Path(log_dir) if log_dir else Path("runs") / "fly" / f"{m.name}-{stamp}"
     opts = FlyOptions(

@@ -68,6 +68,12 @@ def cache_dir(
 numba.config.CACHE_DIR = str(cache_dir())  # type: ignore[attr-defined]
 
 
+def is_cached() -> bool:
+    """Whether this version of the kernels has been compiled on this machine before
+    (so the next run starts at once rather than compiling for ~15 s)."""
+    return any(Path(numba.config.CACHE_DIR).rglob("*.nbi"))  # type: ignore[attr-defined]
+
+
 def kernel(fn: F) -> F:
     """Compile ``fn`` with the core's numba settings (see the module docstring)."""
     return cast(F, numba.njit(cache=True, nogil=True, error_model="numpy")(fn))
