@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import struct
 
+import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -17,10 +18,14 @@ LPN = 32
 
 
 def stream_period(gcs: Gcs, kind: str, since: int) -> float:
-    """Mean simulated period of a stream, from its time_boot_ms stamps."""
-    stamps = [m.time_boot_ms for m in gcs.messages[since:] if m.get_type() == kind]
+    """Median simulated period of a stream, from its time_boot_ms stamps.
+
+    The median, not the mean: the stub runs on the wall clock, and on a loaded machine
+    one late tick makes a stream skip a beat (PX4 never bursts to catch up either),
+    which would bias a mean without saying anything about the configured rate."""
+    stamps = np.array([m.time_boot_ms for m in gcs.messages[since:] if m.get_type() == kind])
     assert len(stamps) >= 3, stamps
-    return (stamps[-1] - stamps[0]) / (len(stamps) - 1) / 1000.0
+    return float(np.median(np.diff(stamps))) / 1000.0
 
 
 async def test_default_onboard_rates(base_port: int) -> None:
