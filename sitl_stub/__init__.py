@@ -9,7 +9,7 @@ Modules, one idea each:
 - ``dynamics``     point masses for all vehicles at once (numpy)
 - ``telemetry``    stream rates (PX4 onboard profile), scheduler, message builders
 - ``wire``         MAVLink 2 framing with a fast CRC (pymavlink supplies definitions)
-- ``geo``          local metres <-> lat/lon (flat earth about the home point)
+- ``geo``          local metres <-> lat/lon (PX4's spherical projection), mission frame
 - ``mission_file`` the few mission keys the stub reads
 - ``collisions``   ground-truth contacts between vehicles and with obstacles
 - ``faults``       loss, latency, kill, battery failure

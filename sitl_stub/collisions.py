@@ -1,10 +1,15 @@
 """Ground truth: collisions between vehicles and with mission obstacles.
 
-Positions are judged in the mission frame (x east, y north, metres from home). A vehicle
-pair collides while its 3-D distance is below the safety radius; a vehicle collides with an
-obstacle while its horizontal distance to the obstacle (zero inside a circle) is below the
-safety radius (obstacles are columns / walls of unlimited height). Each contact is recorded
-once, from the time it starts to the time it ends, with the closest distance reached.
+Positions are judged in one common frame, the mission frame (x east, y north, metres from
+home). Each vehicle's local NED frame is PX4's projection around its own origin, and
+those frames are not parallel (see :mod:`sitl_stub.geo`), so local positions are mapped
+through :class:`~sitl_stub.geo.MissionFrame` (reproject around the origin, project
+around home), not offset by the start position (4.3 m off for a vehicle booted 5 km
+east that flew 5 km north). A vehicle pair collides while its 3-D distance is below the
+safety radius; a vehicle collides with an obstacle while its horizontal distance to the
+obstacle (zero inside a circle) is below the safety radius (obstacles are columns / walls
+of unlimited height). Each contact is recorded once, from the time it starts to the time
+it ends, with the closest distance reached.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .geo import PX4_DEFAULT_HOME, MissionFrame
 from .mission_file import Circle, Obstacle, Polyline
 
 BRUTE_FORCE_MAX = 256
@@ -68,23 +74,23 @@ class CollisionMonitor:
         starts_xy: np.ndarray,
         safety_radius: float,
         obstacles: tuple[Obstacle, ...],
+        frame: MissionFrame | None = None,
     ) -> None:
+        """``frame`` places the local frames; by default vehicles booted at ``starts_xy``
+        (mission east/north) around PX4's default home."""
         self.sysids = sysids
         self.starts_xy = starts_xy
+        self.frame = (
+            frame if frame is not None else MissionFrame.from_starts(PX4_DEFAULT_HOME, starts_xy)
+        )
         self.radius = safety_radius
         self.obstacles = obstacles
         self.active: dict[tuple[str, int, int], Contact] = {}
         self.contacts: list[Contact] = []
 
     def world(self, local_ned: np.ndarray) -> np.ndarray:
-        """Mission-frame (east, north, up) of local NED positions."""
-        return np.column_stack(
-            (
-                self.starts_xy[:, 0] + local_ned[:, 1],
-                self.starts_xy[:, 1] + local_ned[:, 0],
-                -local_ned[:, 2],
-            )
-        )
+        """Mission-frame (east, north, up) of local NED positions (N, 3)."""
+        return self.frame.to_mission(np.asarray(local_ned, dtype=float).reshape(-1, 3))
 
     def _pairs(self, p: np.ndarray) -> list[tuple[int, int, float]]:
         n = len(p)

@@ -34,6 +34,22 @@ The ground controller has its own copy of the projection (``swarm_ctl.geo``): th
 stands in for PX4 and the controller must work against real PX4, so neither package
 imports the other; a test checks that the two agree.
 
+Every vehicle keeps its state in its own local NED frame around its own origin (where it
+booted), as PX4's EKF does, and everything geodetic it sends (GLOBAL_POSITION_INT,
+GPS_RAW_INT, HOME_POSITION) is the reprojection around that origin, which it announces
+in GPS_GLOBAL_ORIGIN (``telemetry.Encoder``; PX4's EKF2 publishes its global position as
+``global_origin().reproject(x, y)``).
+Those frames are *not* parallel to one another or to the mission frame (the projection
+around the mission home): each local x runs along its own origin's meridian, so going
+from one to another is a rotation by the meridian convergence (≈ Δλ sin φ, 0.012° per
+km of east–west offset at 47° N) plus c²-order terms, not an offset. Ground truth that
+compares vehicles (collisions, the report's mission-frame positions) therefore goes
+through geodetic coordinates: :class:`MissionFrame` reprojects each vehicle's local
+position around its origin and projects the result around the mission home, vectorised
+over the fleet with the same PX4 formulas (:func:`project_array`,
+:func:`reproject_array`). The offset-only shortcut (start + local) misplaces a vehicle
+booted 5 km east that flew 5 km north by 4.3 m.
+
 Conventions: mission frame x = east, y = north (metres from the mission home);
 MAVLink local frame NED (x = north, y = east, z = down).
 """
@@ -41,9 +57,16 @@ MAVLink local frame NED (x = north, y = east, z = down).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+FloatArray = np.ndarray[Any, np.dtype[np.float64]]
 
 EARTH_RADIUS = 6_371_000.0  # m, PX4's CONSTANTS_RADIUS_OF_EARTH (a sphere, not WGS84)
+_TINY = 1e-300  # a normal double, keeps the array forms from dividing 0 by 0
 
 
 def project(lat0: float, lon0: float, lat: float, lon: float) -> tuple[float, float]:
@@ -86,6 +109,60 @@ def reproject(lat0: float, lon0: float, north: float, east: float) -> tuple[floa
     return math.degrees(lat_rad), math.degrees(lon_rad)
 
 
+def project_array(
+    lat0: float | FloatArray, lon0: float | FloatArray, lat: FloatArray, lon: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """:func:`project` for arrays (broadcasting, one reference per element if given so)."""
+    ref = np.radians(lat0)
+    return _project_rad(
+        np.sin(ref), np.cos(ref), np.radians(lon0), np.radians(lat), np.radians(lon)
+    )
+
+
+def reproject_array(
+    lat0: float | FloatArray, lon0: float | FloatArray, north: FloatArray, east: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """:func:`reproject` for arrays (broadcasting, one reference per element if given so)."""
+    ref = np.radians(lat0)
+    lat, lon = _reproject_rad(np.sin(ref), np.cos(ref), np.radians(lon0), north, east)
+    return np.degrees(lat), np.degrees(lon)
+
+
+def _project_rad(
+    ref_sin: Any, ref_cos: Any, ref_lon: Any, lat: FloatArray, lon: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """PX4's project on arrays, angles in radians, the reference's sin/cos precomputed."""
+    sin_lat, cos_lat = np.sin(lat), np.cos(lat)
+    d_lon = lon - ref_lon
+    cos_d_lon = np.cos(d_lon)
+    cos_c = np.minimum(ref_sin * sin_lat + ref_cos * cos_lat * cos_d_lon, 1.0)
+    c = np.arccos(cos_c)
+    # k = c / sin c; PX4 sets k = 1 at c = 0, here the max gives 0 there, which changes
+    # nothing: both numerators below are 0 at the reference
+    k = c / np.maximum(np.sin(c), _TINY) * EARTH_RADIUS
+    north = k * (ref_cos * sin_lat - ref_sin * cos_lat * cos_d_lon)
+    east = k * cos_lat * np.sin(d_lon)
+    return north, east
+
+
+def _reproject_rad(
+    ref_sin: Any, ref_cos: Any, ref_lon: Any, north: FloatArray, east: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """PX4's reproject on arrays, radians out, the reference's sin/cos precomputed.
+
+    At the reference itself (c = 0) PX4 returns the reference; here the general formula
+    with sin c / c = 1 gives asin(sin φ0), the same to ~1e-16 rad (1 nm).
+    """
+    x_rad = np.asarray(north, dtype=float) / EARTH_RADIUS
+    y_rad = np.asarray(east, dtype=float) / EARTH_RADIUS
+    c = np.hypot(x_rad, y_rad)
+    sin_c, cos_c = np.sin(c), np.cos(c)
+    sin_c_over_c = sin_c / np.maximum(c, _TINY)  # multiplies x_rad, which is 0 if c is
+    lat = np.arcsin(np.minimum(cos_c * ref_sin + x_rad * sin_c_over_c * ref_cos, 1.0))
+    lon = ref_lon + np.arctan2(y_rad * sin_c, c * ref_cos * cos_c - x_rad * ref_sin * sin_c)
+    return lat, lon
+
+
 @dataclass(frozen=True)
 class GeoPoint:
     """Latitude and longitude in degrees, altitude AMSL in metres."""
@@ -109,6 +186,37 @@ class GeoPoint:
         """
         north, east = project(self.lat, self.lon, other.lat, other.lon)
         return north, east, self.alt - other.alt
+
+
+class MissionFrame:
+    """Ground truth in one common frame: each vehicle's local NED → mission east/north/up.
+
+    ``origins[i]`` is vehicle i's EKF origin (its local (0, 0, 0)). A local position is
+    reprojected around its own origin to latitude/longitude, exactly as the vehicle
+    reports it, and projected around the mission ``home``; up is the AMSL height minus
+    the home's (PX4's local z is an altitude difference, no curvature drop).
+    """
+
+    def __init__(self, home: GeoPoint, origins: Sequence[GeoPoint]) -> None:
+        self.home = home
+        self.origins = tuple(origins)
+        lat = np.radians([o.lat for o in origins])
+        self._origin = (np.sin(lat), np.cos(lat), np.radians([o.lon for o in origins]))
+        home_lat = math.radians(home.lat)
+        self._home = (math.sin(home_lat), math.cos(home_lat), math.radians(home.lon))
+        self.origin_up = np.array([o.alt - home.alt for o in origins], dtype=float)
+
+    @classmethod
+    def from_starts(cls, home: GeoPoint, starts_xy: FloatArray) -> MissionFrame:
+        """Vehicles booted at mission-frame ``starts_xy`` (N, 2) east/north of ``home``."""
+        starts = np.reshape(starts_xy, (-1, 2))
+        return cls(home, [home.offset(float(n), float(e)) for e, n in starts])
+
+    def to_mission(self, local_ned: FloatArray) -> FloatArray:
+        """(N, 3) mission-frame east, north, up of (N, 3) local NED positions."""
+        lat, lon = _reproject_rad(*self._origin, local_ned[:, 0], local_ned[:, 1])
+        north, east = _project_rad(*self._home, lat, lon)
+        return np.column_stack((east, north, self.origin_up - local_ned[:, 2]))
 
 
 def parse_home(text: str) -> GeoPoint:

@@ -27,7 +27,7 @@ from . import telemetry as T
 from .collisions import CollisionMonitor
 from .dynamics import Fleet
 from .faults import FaultPlan, LinkFaults
-from .geo import PX4_DEFAULT_HOME, GeoPoint
+from .geo import PX4_DEFAULT_HOME, GeoPoint, MissionFrame
 from .mission_file import MissionInfo, StartSpec, grid_starts
 from .params import ParamStore
 from .signing import UNSIGNED_ALLOWED, Signing
@@ -134,6 +134,7 @@ class Stub:
             np.array([[s.x, s.y] for s in starts], dtype=float).reshape(-1, 2),
             mission.safety_radius if mission else 1.0,
             mission.obstacles if mission else (),
+            MissionFrame(home, self.origins),  # each local frame around its own origin
         )
         self.links = LinkFaults(config.faults, config.seed)
         self.killed = np.zeros(self.n, dtype=bool)

@@ -6,15 +6,32 @@ receive path stays cheap. The control loop reads the arrays directly (positions 
 velocities for all vehicles at once, already in the mission's east/north frame), which
 keeps the control step vectorised even at a thousand vehicles.
 
-Frames. PX4 reports LOCAL_POSITION_NED relative to its own EKF origin, which for
+Frames. PX4 reports LOCAL_POSITION_NED in its own EKF frame: PX4's spherical azimuthal
+equidistant projection (:mod:`swarm_ctl.geo`) around its EKF origin O, which for
 multi-vehicle SITL and for real aircraft is where each vehicle booted, not the mission
-home. HOME_POSITION carries both the home's geodetic position and its local x/y/z, so
-``origin = project(home_geodetic) − local(home)`` places each vehicle's local frame in the
-mission frame. ``project`` is PX4's own spherical azimuthal equidistant projection around
-the mission home (:mod:`swarm_ctl.geo`): PX4 produced that lat/lon by reprojecting its
-local position with it, so only the same projection inverts it exactly (a WGS84 ENU
-conversion misplaces a vehicle 1 km east by 3 m). Heights are AMSL differences, as PX4's
-local z is. Velocity setpoints need no offset, only NED → ENU axis swaps.
+home H. The mission frame is the same projection around H. The two are not parallel
+(x runs along each origin's own meridian), so a local sample (x, y) is placed at
+``project_H(reproject_O(x, y))``, not at ``project_H(O) + (y, x)``: the offset-only
+placement is wrong by the meridian convergence between O and H, 0.17 m for a vehicle
+whose origin is 1 km east of home after flying 1 km north, 4.3 m at 5 km / 5 km.
+
+O comes from GPS_GLOBAL_ORIGIN when the vehicle sends it (PX4 sends it when its EKF
+origin is set or moves, and on request): that message *is* the projection reference.
+Otherwise it is solved from HOME_POSITION's geodetic position and local x/y
+(:func:`swarm_ctl.geo.origin_from_home`). PX4's commander fills both from the same
+estimate, lat/lon being the EKF's reprojection of x/y around O, except when it had to
+take the home from raw GNSS: one more reason to prefer GPS_GLOBAL_ORIGIN. Either way O is
+quantised to MAVLink's 1e-7° (≤ 5.6 mm), which bounds the placement error. On a new
+origin the per-vehicle change of basis into the mission frame is computed once (a 3×3
+matrix); each read of :attr:`FleetState.pos` then maps every vehicle's latest sample
+through it in a dozen vectorised numpy operations. Receiving a sample stays a store.
+
+Velocities are turned by the convergence angle γ at the vehicle's origin (the mission
+bearing of its local north). That is first order: for origins and flights within 5 km
+the local rotation changes by < 1e-6 rad and the scale differs from 1 by < 5e-7
+(measured), i.e. < 10 µm/s at 10 m/s. Setpoints sent back in the local frame need the
+inverse turn (−γ, :meth:`FleetState.to_local`).
+Heights are AMSL differences, as PX4's local z is (no curvature drop).
 """
 
 from __future__ import annotations
@@ -27,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from swarm_ctl import px4
-from swarm_ctl.geo import MapProjection
+from swarm_ctl.geo import MapProjection, origin_from_home, to_reference
 
 FloatArray = np.ndarray[Any, np.dtype[np.float64]]
 IntArray = np.ndarray[Any, np.dtype[np.int64]]
@@ -38,6 +55,11 @@ MAV_STATE_EMERGENCY = 6
 MAV_LANDED_STATE_ON_GROUND = 1
 MAV_LANDED_STATE_IN_AIR = 2
 MAV_BATTERY_CHARGE_STATE_CRITICAL = 3
+
+ORIGIN_UNKNOWN = 0
+ORIGIN_FROM_HOME = 1  # solved from HOME_POSITION
+ORIGIN_REPORTED = 2  # GPS_GLOBAL_ORIGIN: preferred, it is the projection reference itself
+_TURN_STEP = 1.0  # m, central-difference step for the convergence angle
 
 
 def _nan(n: int, *shape: int) -> FloatArray:
@@ -63,6 +85,9 @@ class FleetState:
     local_heard: FloatArray = field(init=False)
     origin_en: FloatArray = field(init=False)  # vehicle frame origin in the mission frame
     origin_up: FloatArray = field(init=False)
+    origin_source: IntArray = field(init=False)  # ORIGIN_UNKNOWN / _FROM_HOME / _REPORTED
+    frames: FloatArray = field(init=False)  # (3, 3, N) vehicle basis → mission basis
+    convergence: FloatArray = field(init=False)  # mission bearing of local north, rad
     battery: FloatArray = field(init=False)  # remaining fraction
     charge_state: IntArray = field(init=False)  # MAV_BATTERY_CHARGE_STATE (0 unknown)
     sensors_ok: BoolArray = field(init=False)
@@ -74,6 +99,8 @@ class FleetState:
     texts: list[deque[tuple[float, int, str]]] = field(init=False)
     foreign: list[set[int]] = field(init=False)  # other system ids heard on each link
     projection: MapProjection = field(init=False)  # PX4's, around the mission home
+    _turn: FloatArray = field(init=False, repr=False)  # (N, 2) cos γ, sin γ
+    _origin_key: list[tuple[float, ...] | None] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         n = self.n = len(self.expected_ids)
@@ -90,6 +117,11 @@ class FleetState:
         self.local_heard = np.full(n, -math.inf)
         self.origin_en = _nan(n, 2)
         self.origin_up = _nan(n)
+        self.origin_source = np.zeros(n, np.int64)
+        self.frames = np.full((3, 3, n), np.nan)
+        self.convergence = np.zeros(n)
+        self._turn = np.tile([1.0, 0.0], (n, 1))  # unrotated until an origin is known
+        self._origin_key = [None] * n
         self.battery = _nan(n)
         self.charge_state = np.zeros(n, np.int64)
         self.sensors_ok = np.zeros(n, bool)
@@ -142,12 +174,48 @@ class FleetState:
         self.boot_s[i] = msg.time_boot_ms / 1000.0
 
     def _home(self, i: int, msg: Any, now: float) -> None:
+        if self.origin_source[i] == ORIGIN_REPORTED:
+            return  # the origin itself is known; home is only a consequence of it
+        key = (msg.latitude, msg.longitude, msg.altitude, msg.x, msg.y, msg.z)
+        if key == self._origin_key[i]:
+            return  # PX4 repeats HOME_POSITION unchanged (0.5 Hz): nothing to recompute
+        lat, lon = origin_from_home(msg.latitude / 1e7, msg.longitude / 1e7, msg.x, msg.y)
+        # local z = −(altitude − origin altitude): the origin is z metres above the home
+        self._set_origin(i, lat, lon, msg.altitude / 1000.0 + msg.z, ORIGIN_FROM_HOME, key)
+
+    def _gps_origin(self, i: int, msg: Any, now: float) -> None:
+        key = (msg.latitude, msg.longitude, msg.altitude)
+        if key == self._origin_key[i]:
+            return
         lat, lon, alt = msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0
+        self._set_origin(i, lat, lon, alt, ORIGIN_REPORTED, key)
+
+    def _set_origin(
+        self, i: int, lat: float, lon: float, alt: float, source: int, key: tuple[float, ...]
+    ) -> None:
+        """Vehicle ``i``'s EKF origin is lat/lon/alt: its frame's place in the mission."""
+        self._origin_key[i] = key
+        if not (math.isfinite(lat) and math.isfinite(lon)):
+            self.origin_en[i] = math.nan  # not located until a usable origin arrives
+            self.frames[:, :, i] = math.nan
+            self.convergence[i] = 0.0
+            self._turn[i] = (1.0, 0.0)
+            self.origin_source[i] = ORIGIN_UNKNOWN
+            return
         n, e = self.projection.project(lat, lon)
-        u = alt - self.home[2]
-        # local NED of home → its east/north/up in the vehicle's own frame
-        self.origin_en[i] = (e - msg.y, n - msg.x)
-        self.origin_up[i] = u + msg.z
+        self.origin_en[i] = (e, n)
+        self.origin_up[i] = alt - self.home[2]
+        frame = self.projection.frame(lat, lon)
+        self.frames[:, :, i] = frame
+        # γ: the mission bearing of the local north axis at the origin, from a central
+        # difference through the exact transform (there the map is a rotation to ~1e-7)
+        h = _TURN_STEP
+        pair = np.stack([frame, frame], axis=-1)
+        dn, de = to_reference(pair, np.array([h, -h]), np.zeros(2))
+        gamma = math.atan2(de[0] - de[1], dn[0] - dn[1])
+        self.convergence[i] = gamma
+        self._turn[i] = (math.cos(gamma), math.sin(gamma))
+        self.origin_source[i] = source
 
     def _sys_status(self, i: int, msg: Any, now: float) -> None:
         need = px4.HEALTH_REQUIRED
@@ -179,13 +247,33 @@ class FleetState:
 
     @property
     def pos(self) -> FloatArray:
-        """(N, 2) east/north in the mission frame (NaN until home and position are known)."""
-        return self.origin_en + self.local[:, [1, 0]]
+        """(N, 2) east/north in the mission frame (NaN until origin and position are known).
+
+        Every vehicle's latest LOCAL_POSITION_NED x/y through its exact change of frame,
+        ``project_home(reproject_origin(x, y))`` (see the module doc), vectorised.
+        """
+        north, east = to_reference(self.frames, self.local[:, 0], self.local[:, 1])
+        out = np.empty((self.n, 2))
+        out[:, 0] = east
+        out[:, 1] = north
+        return out
 
     @property
     def vel(self) -> FloatArray:
-        """(N, 2) east/north velocity."""
-        return self.local_vel[:, [1, 0]]
+        """(N, 2) east/north velocity, local NED turned by the convergence angle γ."""
+        cos_g, sin_g = self._turn[:, 0], self._turn[:, 1]
+        vn, ve = self.local_vel[:, 0], self.local_vel[:, 1]
+        return np.column_stack((vn * sin_g + ve * cos_g, vn * cos_g - ve * sin_g))
+
+    def to_local(self, v_en: FloatArray) -> FloatArray:
+        """(N, 2) mission-frame east/north vectors as local NED north/east (turned by −γ).
+
+        The inverse of the turn in :attr:`vel`, for velocity setpoints sent in each
+        vehicle's LOCAL_NED frame (without it a command points γ off: 0.05° at 5 km east).
+        """
+        cos_g, sin_g = self._turn[:, 0], self._turn[:, 1]
+        ve, vn = v_en[:, 0], v_en[:, 1]
+        return np.column_stack((vn * cos_g + ve * sin_g, ve * cos_g - vn * sin_g))
 
     @property
     def alt(self) -> FloatArray:
@@ -229,6 +317,7 @@ _HANDLERS = {
     "HEARTBEAT": FleetState._heartbeat,
     "LOCAL_POSITION_NED": FleetState._local_position,
     "HOME_POSITION": FleetState._home,
+    "GPS_GLOBAL_ORIGIN": FleetState._gps_origin,
     "SYS_STATUS": FleetState._sys_status,
     "EXTENDED_SYS_STATE": FleetState._extended,
     "BATTERY_STATUS": FleetState._battery,

@@ -18,6 +18,17 @@ conditioned at short range (c from atan2, the north numerator without cancellati
 so it agrees with PX4's acos-based formulas to nanometres while not sharing their code;
 ``sitl_stub.geo`` holds the PX4-faithful version, and a test checks one against the other.
 
+Frames. Each PX4 vehicle's local NED frame is this projection around its *own* EKF origin
+(where it booted), not around the mission home: local x runs along the meridian through
+that origin. Two such frames are therefore not parallel. A point P that a vehicle reports
+at local (x, y) = project_O(P) lies in the mission frame at project_H(P) =
+project_H(reproject_O(x, y)); treating the frames as merely offset misses the meridian
+convergence between O and H (a rotation of Δλ·sin φ, 0.012° per km of east–west offset
+at 47° N) and c²-order scale terms: 0.17 m for an origin 1 km east flying 1 km north,
+4.3 m at 5 km / 5 km. :meth:`MapProjection.frame` and :func:`to_reference` do the exact
+composition, vectorised over vehicles; :func:`origin_from_home` recovers O from
+HOME_POSITION when the vehicle has not sent GPS_GLOBAL_ORIGIN.
+
 Conventions: north/east in metres; mission frame x = east, y = north.
 """
 
@@ -25,8 +36,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+FloatArray = np.ndarray[Any, np.dtype[np.float64]]
 
 EARTH_RADIUS = 6_371_000.0  # m, PX4's CONSTANTS_RADIUS_OF_EARTH (a sphere, not WGS84)
+_TINY = 1e-300  # a normal double: x / max(x, _TINY) = 1 for x > 0, 0 at x = 0
 
 
 @dataclass(frozen=True)
@@ -78,3 +95,98 @@ class MapProjection:
         lat = math.degrees(math.atan2(z, math.hypot(x, y)))
         lon = (self.lon0 + math.degrees(math.atan2(y, x)) + 180.0) % 360.0 - 180.0
         return lat, lon
+
+    def frame(self, lat: float, lon: float) -> FloatArray:
+        """(3, 3) change of basis from the local frame centred at ``lat``/``lon`` to this one.
+
+        Each frame has an orthonormal basis at its centre: up (the radial unit vector),
+        north, east. A unit vector with components ``u`` = (up, north, east) in the basis
+        at ``lat``/``lon`` has components ``M @ u`` in this projection's basis, M being
+        the returned matrix (rows: this reference's up, north, east; columns: the other
+        centre's, all in Earth axes whose x points to this reference's meridian). Stacked
+        one per vehicle on a last axis, it is what :func:`to_reference` takes to move local
+        positions from each vehicle's projection into this one. Computed once per origin.
+        """
+        phi = math.radians(lat)
+        d_lon = math.radians(lon - self.lon0)
+        sp, cp = math.sin(phi), math.cos(phi)
+        sl, cl = math.sin(d_lon), math.cos(d_lon)
+        s0, c0 = self._sin0, self._cos0
+        # the other centre's basis in Earth axes (x to this reference's meridian)
+        up = (cp * cl, cp * sl, sp)
+        north = (-sp * cl, -sp * sl, cp)
+        east = (-sl, cl, 0.0)
+        # this reference's basis: up0 = (c0, 0, s0), north0 = (-s0, 0, c0), east0 = (0, 1, 0)
+        return np.array(
+            [
+                [c0 * v[0] + s0 * v[2] for v in (up, north, east)],
+                [-s0 * v[0] + c0 * v[2] for v in (up, north, east)],
+                [v[1] for v in (up, north, east)],
+            ]
+        )
+
+
+def to_reference(
+    frames: FloatArray, north: FloatArray, east: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Local positions moved from each vehicle's own projection into the reference one.
+
+    ``frames`` is (3, 3, N), ``frames[:, :, i]`` being :meth:`MapProjection.frame` of
+    vehicle i's origin (vehicles on the last axis, so every product below is a
+    contiguous row); ``north``/``east`` (N,) are positions in the vehicles' own
+    projections (PX4's LOCAL_POSITION_NED x, y). Returns north, east in the reference
+    projection: ``reference.project(origin_i.reproject(north_i, east_i))`` to ~3e-9 m at
+    5 km, without the degrees in between. Reprojection makes the unit vector
+    cos c·up + sin c·(cos α·north + sin α·east) at angular distance c = d/R, d = √(n² +
+    e²), and azimuth α; the matrix turns it into the reference's basis (v); projection
+    reads the reference's c' = atan2(√(v1² + v2²), v0) and azimuth off it. NaN columns
+    (origin or position unknown) give NaN. A dozen array operations, whatever N.
+    """
+    d = np.hypot(north, east)
+    c = d * (1.0 / EARTH_RADIUS)
+    # sin c·cos α = sin(c)/d · north (the max only keeps d = 0 from dividing by zero:
+    # sin 0 = 0 there and so is north; NaN still propagates)
+    k = np.sin(c) / np.maximum(d, _TINY)
+    v = frames[:, 0] * np.cos(c) + frames[:, 1] * (k * north) + frames[:, 2] * (k * east)
+    t = np.hypot(v[1], v[2])  # sin c'
+    # R·c'/sin c' (→ R at the reference itself: atan2(tiny, ~1) / tiny = 1)
+    scale = np.arctan2(t, v[0]) / np.maximum(t, _TINY) * EARTH_RADIUS
+    return scale * v[1], scale * v[2]
+
+
+def origin_from_home(
+    home_lat: float, home_lon: float, home_north: float, home_east: float
+) -> tuple[float, float]:
+    """Latitude, longitude of the EKF origin O that PX4's HOME_POSITION implies.
+
+    HOME_POSITION gives the home's geodetic position H and its local position
+    (home_north, home_east) = project_O(H). In the azimuthal equidistant projection that
+    says: H lies at angular distance c = √(n² + e²)/R from O, at azimuth β = atan2(e, n)
+    seen from O. Writing H in O's (up, north, east) basis, cos c·up + sin c·(cos β·north
+    + sin β·east), and taking its component along the pole gives O's latitude φ:
+
+        sin φ_H = cos c · sin φ + sin c · cos β · cos φ  =  ρ sin(φ + δ),
+        ρ = √(cos² c + sin² c cos² β),  δ = atan2(sin c cos β, cos c)
+
+    so φ = asin(sin φ_H / ρ) − δ (the other root, near 180° − φ_H, is no latitude). The
+    components in O's meridian plane and across it then give the longitude difference:
+
+        λ_H − λ = atan2(sin c sin β,  cos c cos φ − sin c cos β sin φ).
+
+    Closed form, no iteration; round trip project_O(H) = (n, e) to ~1e-9 m at 5 km.
+    Not defined within ~c of a pole (the asin saturates there).
+    """
+    distance = math.hypot(home_north, home_east)
+    if distance == 0.0:
+        return home_lat, home_lon  # home at the origin
+    if not math.isfinite(distance):
+        return math.nan, math.nan  # PX4 sends NaN x/y while its local position is invalid
+    c = distance / EARTH_RADIUS
+    cos_b, sin_b = home_north / distance, home_east / distance
+    sin_c, cos_c = math.sin(c), math.cos(c)
+    a, b = cos_c, sin_c * cos_b
+    ratio = math.sin(math.radians(home_lat)) / math.hypot(a, b)
+    phi = math.asin(min(1.0, max(-1.0, ratio))) - math.atan2(b, a)
+    d_lon = math.atan2(sin_c * sin_b, cos_c * math.cos(phi) - b * math.sin(phi))
+    lon = (home_lon - math.degrees(d_lon) + 180.0) % 360.0 - 180.0
+    return math.degrees(phi), lon
