@@ -16,7 +16,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any, Protocol
@@ -52,6 +52,10 @@ class Phase(StrEnum):
     LAND = "land"
     DONE = "done"
     ABORT = "abort"
+
+
+#: Phases in which the control law steers the swarm (so its terms mean something).
+CONTROLLED = (Phase.FORMATION, Phase.HOLD)
 
 
 class Abort(Exception):
@@ -119,6 +123,8 @@ class Flight:
         self.flying = np.zeros(n, bool)  # armed by us and not yet handed off
         self.v_cmd = np.zeros((n, 2))
         self.vz_cmd = np.zeros(n)
+        self.terms: Mapping[str, FloatArray] | None = None  # last step's field terms
+        self.nodes: FloatArray | None = None
         self.hold_xy = np.zeros((n, 2))
         self.alt_sp = mission.flight.altitude + mission.flight.layer_step * np.arange(n)
         self.phase = Phase.CONNECT
@@ -326,6 +332,7 @@ class Flight:
         v = velocity_setpoint(self.v_cmd, res.u, dt, self.params)
         self._send(pos, alt, v, self._altitude_rate(alt), dt)
         self.leader, self.alpha = res.leader, res.alpha
+        self.terms, self.nodes = res.terms, res.nodes
         self.formation_error = self.result.final_formation_error = res.formation_error
         for ev in res.events:
             self._core_event(ev)
@@ -440,4 +447,7 @@ class Flight:
             target=self.params.target,
             drops={d.index: d.reason for d in self.result.drops},
             message=self.message,
+            v_cmd=self.v_cmd,
+            terms=self.terms if self.phase in CONTROLLED else None,
+            nodes=self.nodes if self.phase in CONTROLLED else None,
         )

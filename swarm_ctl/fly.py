@@ -12,7 +12,7 @@ import asyncio
 import contextlib
 import json
 import signal
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,6 +26,7 @@ from swarm_ctl.links import Link, default_link, parse_link
 from swarm_ctl.metrics import compute_metrics
 from swarm_ctl.mission import Mission
 from swarm_ctl.plots import plot_alpha, plot_trajectories
+from swarm_ctl.snapshot import SwarmSnapshot
 from swarm_ctl.swarm import Swarm
 from swarm_ctl.terminal import TerminalView
 from swarm_ctl.trajectory import read_trajectory
@@ -40,6 +41,9 @@ class FlyOptions:
     base_port: int = 14540
     stub_args: list[str] = field(default_factory=list)
     live: bool = True
+    #: called with every published snapshot (4 Hz), after the terminal view if any:
+    #: the seam for the dashboard and MQTT; each must return at once
+    observers: Sequence[Callable[[SwarmSnapshot], None]] = ()
 
 
 @dataclass
@@ -113,7 +117,7 @@ async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutc
                 )
                 await swarm.open()
                 try:
-                    flight = Flight(mission, swarm, log, view.update if view else None, stop)
+                    flight = Flight(mission, swarm, log, _fan_out(view, opts.observers), stop)
                     result = await flight.run()
                 finally:
                     await swarm.close()
@@ -126,6 +130,21 @@ async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutc
         for sig in sigs:
             loop.remove_signal_handler(sig)
     return FlyOutcome(result, metrics, report, opts.log_dir)
+
+
+def _fan_out(
+    view: TerminalView | None, observers: Sequence[Callable[[SwarmSnapshot], None]]
+) -> Callable[[SwarmSnapshot], None] | None:
+    """One snapshot callback for the flight: the terminal view, then each observer."""
+    sinks = ([view.update] if view is not None else []) + list(observers)
+    if not sinks:
+        return None
+
+    def publish(snapshot: SwarmSnapshot) -> None:
+        for sink in sinks:
+            sink(snapshot)
+
+    return publish
 
 
 def _finish_log(

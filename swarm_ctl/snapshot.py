@@ -2,7 +2,10 @@
 
 The flight loop publishes one immutable :class:`SwarmSnapshot` per display tick;
 consumers never touch the live vehicle states, so a slow consumer can drop snapshots
-but never delay a setpoint.
+but never delay a setpoint. Besides the telemetry, a snapshot carries what the control
+law made of it at its last step: each vehicle's force-field terms (the names of
+:data:`swarm_ctl.control.TERMS`), its velocity setpoint, and the virtual nodes, so a
+viewer can draw why every vehicle moves the way it does.
 """
 
 from __future__ import annotations
@@ -13,9 +16,12 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import NDArray
 
 if TYPE_CHECKING:
     from swarm_ctl.fleet import FleetState
+
+FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -36,6 +42,11 @@ class VehicleView:
     loss: float = 0.0  # fraction of packets lost (sequence gaps)
     rtt: float = math.nan  # TIMESYNC round trip, vehicle seconds (NaN until measured)
     drop_reason: str = ""
+    vx_cmd: float = 0.0  # the horizontal velocity setpoint last sent, m/s
+    vy_cmd: float = 0.0
+    #: force-field term name → (x, y) acceleration [m/s²] at the last control step,
+    #: unsaturated (the setpoint rule saturates their sum); empty outside formation
+    forces: Mapping[str, tuple[float, float]] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -50,6 +61,8 @@ class SwarmSnapshot:
     alpha: float  # orientation error α [rad]
     vehicles: tuple[VehicleView, ...] = field(default_factory=tuple)
     message: str = ""  # last notable event, for the status line
+    #: the formation's virtual nodes (x, y) in line order, at the last control step
+    nodes: tuple[tuple[float, float], ...] = field(default_factory=tuple)
 
 
 def vehicle_views(
@@ -65,10 +78,20 @@ def vehicle_views(
     target: tuple[float, float],
     drops: Mapping[int, str],
     message: str,
+    v_cmd: FloatArray | None = None,
+    terms: Mapping[str, FloatArray] | None = None,
+    nodes: FloatArray | None = None,
 ) -> SwarmSnapshot:
-    """A snapshot of the fleet's telemetry arrays (rows → vehicles named by ``ids``)."""
+    """A snapshot of the fleet's telemetry arrays (rows → vehicles named by ``ids``)
+    and of the control law's last step (``v_cmd``, ``terms``: (N,2) per name, and
+    ``nodes``), when there was one."""
     pos, vel, alt = fleet.pos, fleet.vel, fleet.alt
     link, loss = fleet.link_ok(now, link_timeout), fleet.loss()
+    cmd = np.zeros((fleet.n, 2)) if v_cmd is None else np.asarray(v_cmd, dtype=float)
+    per_term = {} if terms is None else {name: terms[name].tolist() for name in terms}
+
+    def forces(i: int) -> dict[str, tuple[float, float]]:
+        return {name: (rows[i][0], rows[i][1]) for name, rows in per_term.items()}
 
     def role(i: int) -> str:
         return "leader" if i == leader else ("dropped" if i in drops else "follower")
@@ -89,6 +112,9 @@ def vehicle_views(
             loss=float(loss[i]),
             rtt=float(fleet.rtt[i]),
             drop_reason=drops.get(i, ""),
+            vx_cmd=float(cmd[i, 0]),
+            vy_cmd=float(cmd[i, 1]),
+            forces=forces(i),
         )
         for i in range(fleet.n)
     )
@@ -102,4 +128,5 @@ def vehicle_views(
         alpha=alpha,
         vehicles=views,
         message=message,
+        nodes=() if nodes is None else tuple((float(x), float(y)) for x, y in nodes),
     )

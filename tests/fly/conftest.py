@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -9,6 +10,7 @@ import yaml
 
 from swarm_ctl.fly import FlyOptions, FlyOutcome, fly
 from swarm_ctl.mission import load_mission
+from swarm_ctl.snapshot import SwarmSnapshot
 from tests.ports import free_base_port
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -44,7 +46,11 @@ def variant(src: Path, dst: Path, **overrides: Any) -> Path:
 
 
 async def fly_file(
-    path: Path, log_dir: Path, speed: float = 5.0, stub_args: list[str] | None = None
+    path: Path,
+    log_dir: Path,
+    speed: float = 5.0,
+    stub_args: list[str] | None = None,
+    observers: Sequence[Callable[[SwarmSnapshot], None]] = (),
 ) -> FlyOutcome:
     mission = load_mission(path)
     opts = FlyOptions(
@@ -53,6 +59,7 @@ async def fly_file(
         base_port=next_base(mission.vehicles.n),
         stub_args=stub_args or [],
         live=False,
+        observers=observers,
     )
     return await fly(mission, path, opts)
 

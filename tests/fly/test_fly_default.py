@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 from pymavlink import mavutil
 
+from swarm_ctl.control import TERMS
 from swarm_ctl.mission import load_mission
 from swarm_ctl.sim.run import run_simulation
+from swarm_ctl.snapshot import SwarmSnapshot
 from swarm_ctl.trajectory import read_trajectory
 from tests.fly.conftest import ROOT, fly_file, lean
 
@@ -23,9 +26,37 @@ def flown(tmp_path_factory: pytest.TempPathFactory) -> tuple[object, Path, dict]
 
     tmp = tmp_path_factory.mktemp("default")
     path = lean(DEFAULT, tmp / "line_formation.yaml")
-    outcome = asyncio.run(fly_file(path, tmp / "log", speed=5.0))
+    outcome = asyncio.run(fly_file(path, tmp / "log", speed=5.0, observers=[SNAPSHOTS.append]))
     sim = run_simulation(load_mission(path), tmp / "sim", progress=False)
     return outcome, tmp / "log", sim
+
+
+#: Every snapshot the default flight published to its observers.
+SNAPSHOTS: list[SwarmSnapshot] = []
+
+
+def test_snapshots_carry_what_the_law_made_of_the_telemetry(flown: tuple) -> None:
+    """Observers (the dashboard's and MQTT's seam) see every phase; in formation each
+    vehicle comes with its force-field terms and setpoint, and the nodes come along."""
+    phases = [s.phase for s in SNAPSHOTS]
+    for phase in ("connect", "climb", "formation", "hold", "land"):
+        assert phase in phases, phase
+    n = load_mission(DEFAULT).vehicles.n
+    steering = [s for s in SNAPSHOTS if s.phase in ("formation", "hold")]
+    assert steering and all(len(s.nodes) == n for s in steering)
+    assert all(not v.forces for s in SNAPSHOTS if s.phase == "climb" for v in s.vehicles)
+    moving = 0
+    for snap in steering:
+        for v in snap.vehicles:
+            assert set(v.forces) == set(TERMS)
+            # eq. 21: the leader feels target + orientation, never node attraction;
+            # the followers the other way round
+            if v.role == "leader":
+                assert v.forces["node"] == (0.0, 0.0) != v.forces["target"]
+            else:
+                assert v.forces["target"] == (0.0, 0.0) == v.forces["orientation"]
+            moving += math.hypot(v.vx_cmd, v.vy_cmd) > 0.5
+    assert moving > len(steering)  # setpoints are in the snapshots, not zeros
 
 
 def test_mission_completes_and_lands(flown: tuple) -> None:
