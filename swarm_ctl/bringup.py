@@ -18,6 +18,7 @@ from swarm_ctl.swarm import Swarm
 
 POLL = 0.05  # vehicle seconds between looks at the telemetry
 HOME_POSITION_ID = 242
+GPS_GLOBAL_ORIGIN_ID = 49
 FOREIGN_WAIT = 3.0  # vehicle seconds of hearing only another system id before giving up
 PREARM_WAIT = 3.0  # vehicle seconds to wait for SYS_STATUS's pre-arm bit before trying
 
@@ -128,12 +129,15 @@ async def healthy(swarm: Swarm, i: int, timeout: float) -> None:
     """Wait until the vehicle's sensors are healthy and it is placed in the mission frame."""
     fleet, vid = swarm.fleet, swarm.ids[i]
     conn = swarm.conns[i]
-    # PX4 streams HOME_POSITION slowly (0.5 Hz); ask for it now, as MAVSDK does.
-    # (older firmware refuses: then the periodic HOME_POSITION will do)
-    with contextlib.suppress(cmd.CommandError):
-        await cmd.command_long(
-            conn, fleet, swarm.acks, swarm.clock, cmd.MAV_CMD_REQUEST_MESSAGE, (HOME_POSITION_ID,)
-        )
+    # PX4 streams HOME_POSITION slowly (0.5 Hz) and GPS_GLOBAL_ORIGIN only when the
+    # origin is set; ask for both now, as MAVSDK does for home (the origin places the
+    # local frame directly, see FleetState). Older firmware refuses: then the periodic
+    # HOME_POSITION will do.
+    for message_id in (GPS_GLOBAL_ORIGIN_ID, HOME_POSITION_ID):
+        with contextlib.suppress(cmd.CommandError):
+            await cmd.command_long(
+                conn, fleet, swarm.acks, swarm.clock, cmd.MAV_CMD_REQUEST_MESSAGE, (message_id,)
+            )
 
     def located() -> bool:
         return bool(fleet.sensors_ok[i] and fleet.located[i])

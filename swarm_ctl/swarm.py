@@ -129,9 +129,11 @@ class Swarm:
     # -- setpoints ----------------------------------------------------------------------
 
     def publish(self, v_en: FloatArray, vz_up: FloatArray, rows: BoolArray) -> None:
-        """New velocity setpoints (mission frame, up positive) for the ``rows`` vehicles."""
-        self.v_sp[rows, 0] = v_en[rows, 1]
-        self.v_sp[rows, 1] = v_en[rows, 0]
+        """New velocity setpoints (mission frame, up positive) for the ``rows`` vehicles,
+        turned into each vehicle's own LOCAL_NED frame (north at its origin)."""
+        local = self.fleet.to_local(v_en)
+        self.v_sp[rows, 0] = local[rows, 0]
+        self.v_sp[rows, 1] = local[rows, 1]
         self.v_sp[rows, 2] = -vz_up[rows]
         self._new_setpoints.set()
 

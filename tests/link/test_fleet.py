@@ -61,7 +61,8 @@ def test_vehicle_frame_is_placed_in_the_mission_frame() -> None:
     feed(fleet, 0, mav, mavlink2.MAVLink_local_position_ned_message(1000, 5, 2, -10, 1, 2, -3))
     assert fleet.located[0]
     np.testing.assert_allclose(fleet.pos[0], (32.0, 45.0), atol=0.02)  # 1e-7 deg ≈ 1 cm
-    np.testing.assert_allclose(fleet.vel[0], (2.0, 1.0))
+    # turned by the meridian convergence at an origin 30 m east (5e-6 rad)
+    np.testing.assert_allclose(fleet.vel[0], (2.0, 1.0), atol=1e-4)
     assert fleet.alt[0] == pytest.approx(10.0, abs=0.01)
     assert fleet.boot_s[0] == 1.0
 

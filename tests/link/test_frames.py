@@ -219,3 +219,28 @@ def test_home_position_updates_and_invalid_local_home() -> None:
     feed(fresh, local_ned(1.0, 2.0, 0.0))
     assert not fresh.located[0]
     np.testing.assert_allclose(fresh.vel[0], (0.0, 0.0))  # finite, unturned
+
+
+def test_setpoints_go_out_in_each_vehicles_own_frame() -> None:
+    """A mission-frame "due north" for a vehicle whose origin is O (5 km east) is
+    sent as its local NED north turned by the convergence: local north points ε off
+    mission north there, so the command must be turned back by it."""
+    from swarm_ctl.clock import VehicleClock
+    from swarm_ctl.links import default_link
+    from swarm_ctl.swarm import Swarm
+
+    swarm = Swarm([1, 2], [1, 2], [default_link(0), default_link(1)], HOME, VehicleClock(), 20.0)
+    swarm.fleet.apply(0, _decoded(gps_origin(O_LAT, O_LON, HOME[2]), 1), 0.0)
+    swarm.fleet.apply(1, _decoded(gps_origin(*HOME), 2), 0.0)
+    north = np.array([[0.0, 10.0], [0.0, 10.0]])  # east, north
+    swarm.publish(north, np.zeros(2), np.ones(2, bool))
+    vx, vy, _ = swarm.v_sp[0]  # NED: x north, y east, in O's frame
+    assert math.atan2(vy, vx) == pytest.approx(EPS, abs=1e-9)  # mission north, seen from O
+    assert math.hypot(vx, vy) == pytest.approx(10.0)
+    np.testing.assert_allclose(swarm.v_sp[1], (10.0, 0.0, 0.0), atol=1e-12)  # origin at home
+
+
+def _decoded(msg: object, sysid: int) -> object:
+    mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=1)
+    (decoded,) = mavlink2.MAVLink(None, 255, 190).parse_buffer(msg.pack(mav))  # type: ignore[attr-defined]
+    return decoded
