@@ -8,6 +8,9 @@ Modules, one idea each:
 - :mod:`.fields`     repulsion (eq. 7–9), target/orientation (eq. 10–15), obstacles (eq. 16–20)
 - :mod:`.leader`     leader election, re-election (broken / trapped) and the trap detector
 - :mod:`.law`        eq. 21, saturation, the velocity-setpoint rule, :class:`Controller`
+- :mod:`.plane`      points as complex numbers, the kernels' currency
+- :mod:`.jit`        how the per-vehicle loops are compiled (numba) and where they are cached
+- :mod:`.reference`  the law as a plain Python loop: the tests' oracle, the benchmark's baseline
 
 Typical use (simulator, MAVLink controller, benchmarks alike)::
 
