@@ -110,6 +110,30 @@ def test_formation_forms_with_a_realistic_velocity_lag() -> None:
     assert speed.max() < 1.0  # settled, no limit cycle
 
 
+def test_fig8_with_the_stubs_velocity_lag_hands_over_and_still_forms() -> None:
+    """τ = 0.25 s (the stub's velocity loop): the trap, the hand-over and the old
+    leader's escape happen as without lag; the last free robot completes the row at
+    about 334 s, after the mission's 320 s — which is why the flown fig8 often ends
+    with one node still free."""
+    from swarm_ctl.control import FormationReached
+    from swarm_ctl.metrics import compute_metrics
+    from swarm_ctl.sim import simulate, to_trajectory
+
+    base = run_paper("fig8")
+    m, sim = base.mission, base.mission.simulation
+    res = simulate(m.control_params(), m.start_positions(), 400.0, sim.dt, lag=0.25)
+    changes = [e for e in res.events if isinstance(e, LeaderChanged)]
+    assert [c.reason for c in changes] == ["initial", "trapped"]
+    assert 50.0 < changes[1].t < 70.0
+    formed = [e.t for e in res.events if isinstance(e, FormationReached)]
+    assert formed and formed[0] < 400.0  # 334 s at the time of writing
+    assert res.pos[-1, changes[1].old, 0] > 460.0  # the old leader left the U
+    metrics = compute_metrics(
+        to_trajectory(res, m.vehicle_ids()), res.params, m.safety_radius, res.events
+    )
+    _assert_safe(metrics, m.safety_radius)
+
+
 def test_simulation_is_deterministic() -> None:
     from swarm_ctl.sim import simulate_mission
 
