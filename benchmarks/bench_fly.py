@@ -65,12 +65,13 @@ class ProbedSwarm(Swarm):
 
 
 def timed_tick(flight: Flight, swarm: ProbedSwarm) -> None:
-    """Wrap the flight's control tick to stamp when each tick starts (bench only)."""
+    """Wrap the flight's control tick to stamp when each tick starts (bench only);
+    the tick's telemetry has been read just before (one FleetState.pos/alt read)."""
     inner = flight._formation_tick
 
-    def tick(t: float, dt: float) -> None:
+    def tick(t: float, pos: Any, alt: Any, dt: float) -> None:
         swarm._tick_start = time.perf_counter()
-        inner(t, dt)
+        inner(t, pos, alt, dt)
 
     flight._formation_tick = tick  # type: ignore[method-assign]
 

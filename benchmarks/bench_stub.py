@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import random
 import select
 import signal
 import socket
@@ -43,6 +42,7 @@ sys.path.insert(0, str(REPO))
 
 from sitl_stub import telemetry  # noqa: E402
 from sitl_stub.wire import parse_datagram  # noqa: E402
+from tests.ports import free_base_port  # noqa: E402
 
 SAMPLED = 3  # vehicles whose telemetry the benchmark reads and counts
 
@@ -78,25 +78,6 @@ HEADER = (
     "profile  vehicles  gcs  requested/s    sent/s   ratio  LPN Hz/want   rtf   cpu  RSS MB"
     "  sustained"
 )
-
-
-def free_range(count: int) -> int:
-    rng = random.Random()
-    for _ in range(100):
-        base = rng.randrange(10000, 32000 - count)  # below the ephemeral range (32768+)
-        socks = []
-        try:
-            for p in range(base, base + count):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", p))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free port range")
 
 
 class Sinks:
@@ -178,7 +159,9 @@ def requested_rate(profile: str, n: int) -> float:
 
 
 def run_one(profile: str, n: int, window: float, gcs_load: bool) -> Result:
-    base = free_range(2 * n)  # n listening ports for the "GCS", then n for the stub
+    base = free_base_port(
+        2 * n, "127.0.0.1"
+    )  # n listening ports for the "GCS", then n for the stub
     stub_base = base + n
     sinks = Sinks(base, n)
     report = Path(tempfile.mkstemp(suffix=".json")[1])

@@ -269,15 +269,16 @@ class Flight:
             t = await ticker.wait()
             self._check_stop()
             self._supervise(t)
+            pos, alt = self.fleet.pos, self.fleet.alt  # the telemetry, read once per tick
             if self.phase is Phase.CLIMB:
-                self._climb_tick(dt)
-                if self._climbed():
+                self._climb_tick(pos, alt, dt)
+                if self._climbed(alt):
                     self._set_phase(Phase.FORMATION)
                     self.v_cmd = np.where(self.active[:, None], self.fleet.vel, 0.0)
             else:
-                self._formation_tick(t, dt)
+                self._formation_tick(t, pos, alt, dt)
                 if self.phase is Phase.FORMATION:
-                    arrived_at = self._check_arrival(t, arrived_at)
+                    arrived_at = self._check_arrival(t, pos, arrived_at)
                     if self.phase is Phase.HOLD:
                         hold_until = t + self.m.flight.hold_time
                 elif t >= hold_until:
@@ -317,17 +318,15 @@ class Flight:
         err = np.nan_to_num(self.alt_sp - alt)
         return np.clip(ALT_GAIN * err, -climb, climb)
 
-    def _climb_tick(self, dt: float) -> None:
-        pos, alt = self.fleet.pos, self.fleet.alt  # read the telemetry once per tick
+    def _climb_tick(self, pos: FloatArray, alt: FloatArray, dt: float) -> None:
         v = HOLD_GAIN * np.nan_to_num(self.hold_xy - pos)
         self._send(pos, alt, v, self._altitude_rate(alt), dt)
 
-    def _climbed(self) -> bool:
-        err = np.abs(self.fleet.alt - self.alt_sp)
+    def _climbed(self, alt: FloatArray) -> bool:
+        err = np.abs(alt - self.alt_sp)
         return bool(np.all(err[self.active] < CLIMB_DONE))
 
-    def _formation_tick(self, t: float, dt: float) -> None:
-        pos, alt = self.fleet.pos, self.fleet.alt  # read the telemetry once per tick
+    def _formation_tick(self, t: float, pos: FloatArray, alt: FloatArray, dt: float) -> None:
         res, self.memory = self.ctrl.step(self.memory, pos, self.v_cmd, self.active, t)
         v = velocity_setpoint(self.v_cmd, res.u, dt, self.params)
         self._send(pos, alt, v, self._altitude_rate(alt), dt)
@@ -371,10 +370,10 @@ class Flight:
         elif isinstance(ev, FormationLost):
             self.log.event("formation", t, state="lost")
 
-    def _check_arrival(self, t: float, arrived_at: float | None) -> float | None:
+    def _check_arrival(self, t: float, pos: FloatArray, arrived_at: float | None) -> float | None:
         if self.leader < 0:
             return arrived_at
-        d = float(np.hypot(*(self.fleet.pos[self.leader] - self.params.target)))
+        d = float(np.hypot(*(pos[self.leader] - self.params.target)))
         if d > self.params.reach_radius:
             return arrived_at
         if arrived_at is None:

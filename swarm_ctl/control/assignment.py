@@ -29,7 +29,7 @@ whole assignment is two O(N) compiled passes, with no robot × node matrix.
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -222,22 +222,6 @@ def _nearest_free(s: float, lower: IntArray, upper: IntArray, fallback: int) -> 
     if hi < 0 or abs(s - lo) <= abs(s - hi):
         return lo
     return hi
-
-
-def nearest_free_node(
-    s: NDArray[np.floating[Any]], occupied: BoolArray, fallback: IntArray
-) -> IntArray:
-    """Nearest free node index to each line coordinate s (ties go toward lower index).
-
-    The nodes lie on a line, so Euclidean nearness equals nearness of indices to s.
-    With no free node (impossible with as many nodes as robots and some robot free)
-    the robot's closest node ``fallback`` is returned.
-    """
-    lower, upper = _free_neighbours(np.ascontiguousarray(occupied, dtype=np.bool_))
-    return np.array(
-        [_nearest_free(float(x), lower, upper, int(f)) for x, f in zip(s, fallback, strict=True)],
-        dtype=np.int64,
-    )
 
 
 def node_attraction(

@@ -249,9 +249,15 @@ def desired_leader_position(zl: complex, params: ControlParams) -> complex:
     return complex(_projection(complex(zl), point(params.target), approach_direction(params)))
 
 
+@kernel
+def _orientation(zl: complex, zt: complex, a: complex, k: float) -> complex:
+    return -k * (zl - _projection(zl, zt, a))
+
+
 def orientation(zl: complex, params: ControlParams) -> complex:
     """The orientation controller of eq. 10: −k_l2^t (p_l − p_β)."""
-    return -params.k_orientation * (zl - desired_leader_position(zl, params))
+    a = approach_direction(params)
+    return complex(_orientation(complex(zl), point(params.target), a, params.k_orientation))
 
 
 @kernel

@@ -47,7 +47,7 @@ from swarm_ctl.control.assignment import (
 )
 from swarm_ctl.control.fields import (
     _approach_error,
-    _projection,
+    _orientation,
     _target_attraction,
     obstacle_kernel,
     repulsion_kernel,
@@ -327,7 +327,7 @@ def law_kernel(
     rows[4, leader] = _target_attraction(
         zl, vl, zt, p[P.P_K_TARGET], p[P.P_KD_TARGET], p[P.P_REACH]
     )
-    rows[5, leader] = -p[P.P_K_ORIENT] * (zl - _projection(zl, zt, a))
+    rows[5, leader] = _orientation(zl, zt, a, p[P.P_K_ORIENT])
     u = rows[ROW_U]
     for i in range(n):
         u[i] = rows[0, i] + rows[1, i] + rows[2, i] + rows[3, i] + rows[4, i] + rows[5, i]

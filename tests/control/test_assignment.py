@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from swarm_ctl.control import ADVANCE, FREE, HOLD, INACTIVE, LEADER, ControlParams
-from swarm_ctl.control.assignment import Assignment, assign, nearest_free_node, node_attraction
+from swarm_ctl.control.assignment import (
+    Assignment,
+    _free_neighbours,
+    _nearest_free,
+    assign,
+    node_attraction,
+)
 from swarm_ctl.control.plane import to_complex
 
 from .helpers import params
@@ -111,12 +117,16 @@ def test_formation_error_only_when_every_node_taken() -> None:
     assert asg.formation_error == float("inf")
 
 
+def nearest_free_node(s: list[float], occupied: np.ndarray, fallback: list[int]) -> list[int]:
+    lower, upper = _free_neighbours(occupied)
+    return [_nearest_free(x, lower, upper, f) for x, f in zip(s, fallback, strict=True)]
+
+
 def test_nearest_free_node_ties_and_edges() -> None:
     occ = np.array([True, False, True, False, True])
-    got = nearest_free_node(np.array([2.0, -5.0, 9.0, 1.2]), occ, np.zeros(4, np.int64))
-    assert got.tolist() == [1, 1, 3, 1]
+    assert nearest_free_node([2.0, -5.0, 9.0, 1.2], occ, [0, 0, 0, 0]) == [1, 1, 3, 1]
     full = np.ones(3, dtype=bool)
-    assert nearest_free_node(np.array([1.0]), full, np.array([2])).tolist() == [2]
+    assert nearest_free_node([1.0], full, [2]) == [2]
 
 
 def test_from_xy_conversion_roundtrip() -> None:
