@@ -137,6 +137,9 @@ def saturate_kernel(z: ComplexArray, limit: float) -> None:
             z[i] *= limit / norm
 
 
+_TERM_ROW = {name: row for row, name in enumerate(TERMS)}
+
+
 class Terms(Mapping[str, FloatArray]):
     """Field terms per vehicle as (N,2) views of one (6, N) complex array (rows in
     :data:`TERMS` order); terms that did not act are zero rows."""
@@ -145,7 +148,7 @@ class Terms(Mapping[str, FloatArray]):
         self._rows = rows
 
     def __getitem__(self, name: str) -> FloatArray:
-        return to_xy(self._rows[TERMS.index(name)])
+        return to_xy(self._rows[_TERM_ROW[name]])  # KeyError for unknown names
 
     def __iter__(self) -> Iterator[str]:
         return iter(TERMS)

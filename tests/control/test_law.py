@@ -46,6 +46,7 @@ def test_leader_u_is_target_plus_orientation_and_feels_no_repulsion() -> None:
     assert res.leader == 0
     terms = res.terms
     assert set(terms) == set(TERMS)
+    assert "gravity" not in terms  # a Mapping: unknown names are absent, not an error
     np.testing.assert_allclose(terms["repulsion"][0], 0.0)
     assert terms["repulsion"][1][1] > 0  # the follower is pushed away (north)
     expected = terms["target"][0] + terms["orientation"][0]
