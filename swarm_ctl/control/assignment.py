@@ -70,6 +70,7 @@ class Assignment(NamedTuple):
     formation_error: float
 
 
+@kernel
 def predecessor(node: IntArray, leader_node: int) -> IntArray:
     """The neighbour one step closer to the leader along the line (the leader's own
     node is its own predecessor)."""

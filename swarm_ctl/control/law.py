@@ -44,6 +44,7 @@ from swarm_ctl.control.assignment import (
     BranchArray,
     assign_kernel,
     node_attraction_kernel,
+    predecessor,
 )
 from swarm_ctl.control.fields import (
     _approach_error,
@@ -300,10 +301,9 @@ def law_kernel(
     direction = heading(zl, zt, a, p[P.P_REACH]) * turn  # n_ld (eq. 2–4)
     rows = np.zeros((ROW_NODES + 1, n), dtype=np.complex128)
     nodes = rows[ROW_NODES, :n_nodes]
-    pred_table = np.empty(n_nodes, dtype=np.int64)
     for m in range(n_nodes):
         nodes[m] = zl + (m - lead_node) * p[P.P_SPACING] * direction
-        pred_table[m] = m - np.sign(m - lead_node)  # one step closer to the leader
+    pred_table = predecessor(np.arange(n_nodes), lead_node)
     node_of = np.empty(n, dtype=np.int64)
     branch = np.empty(n, dtype=np.int8)
     goal = np.empty(n, dtype=np.int64)
