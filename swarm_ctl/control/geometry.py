@@ -44,11 +44,6 @@ def leader_node_index(shape: str, n_nodes: int) -> int:
     raise ValueError(f"unknown formation shape {shape!r}; expected one of {SHAPES}")
 
 
-def node_offsets(shape: str, n_nodes: int) -> FloatArray:
-    """Signed node offsets in units of d, in line order (eq. 4–6)."""
-    return np.arange(n_nodes, dtype=np.float64) - leader_node_index(shape, n_nodes)
-
-
 def formation_heading(zl: complex, params: ControlParams) -> complex:
     """Unit heading h of the formation: toward the target, the approach line near it.
 
@@ -85,8 +80,14 @@ def formation_nodes(
     """Virtual node positions (n_nodes, 2) in line order (node L is the leader's)."""
     zl = leader if isinstance(leader, complex) else point(leader)
     e = formation_direction(zl, params)
-    z = zl + node_offsets(params.shape, n_nodes) * (params.spacing * e)
-    return to_xy(z)
+    lead = leader_node_index(params.shape, n_nodes)
+    return to_xy(node_positions(zl, e * params.spacing, n_nodes, lead))
+
+
+@kernel
+def node_positions(zl: complex, step: complex, n_nodes: int, leader_node: int) -> ComplexArray:
+    """Nodes p_l + (m − L)·step for m = 0 … n−1 (``step`` = d·n_ld, eq. 4–6)."""
+    return zl + (np.arange(n_nodes) - leader_node) * step
 
 
 class ObstacleSet:

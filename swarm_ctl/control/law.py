@@ -53,7 +53,7 @@ from swarm_ctl.control.fields import (
     obstacle_kernel,
     repulsion_kernel,
 )
-from swarm_ctl.control.geometry import ObstacleSet, heading, leader_node_index
+from swarm_ctl.control.geometry import ObstacleSet, heading, leader_node_index, node_positions
 from swarm_ctl.control.jit import kernel
 from swarm_ctl.control.leader import LeaderChanged, LeaderMemory, update_leader
 from swarm_ctl.control.params import ControlParams, FloatArray, pack
@@ -301,8 +301,7 @@ def law_kernel(
     direction = heading(zl, zt, a, p[P.P_REACH]) * turn  # n_ld (eq. 2–4)
     rows = np.zeros((ROW_NODES + 1, n), dtype=np.complex128)
     nodes = rows[ROW_NODES, :n_nodes]
-    for m in range(n_nodes):
-        nodes[m] = zl + (m - lead_node) * p[P.P_SPACING] * direction
+    nodes[:] = node_positions(zl, direction * p[P.P_SPACING], n_nodes, lead_node)
     pred_table = predecessor(np.arange(n_nodes), lead_node)
     node_of = np.empty(n, dtype=np.int64)
     branch = np.empty(n, dtype=np.int8)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from swarm_ctl.control import Circle, Polyline, formation_heading, formation_nodes
-from swarm_ctl.control.geometry import ObstacleSet, leader_node_index, node_offsets
+from swarm_ctl.control.geometry import ObstacleSet, leader_node_index, node_positions
 from swarm_ctl.control.plane import to_complex
 
 from .helpers import params, xy
@@ -56,10 +56,15 @@ def test_centred_nodes_match_eq6(n: int) -> None:
     np.testing.assert_allclose(nodes[n // 2], pl)
 
 
+def node_offsets(shape: str, n: int) -> list[float]:
+    """Signed node offsets in units of d: the nodes of a leader at 0 with step 1."""
+    return node_positions(0j, 1 + 0j, n, leader_node_index(shape, n)).real.tolist()
+
+
 def test_node_offsets_row_and_centred() -> None:
-    assert node_offsets("row", 4).tolist() == [0, 1, 2, 3]
-    assert node_offsets("centred", 4).tolist() == [-2, -1, 0, 1]
-    assert node_offsets("centred", 5).tolist() == [-2, -1, 0, 1, 2]
+    assert node_offsets("row", 4) == [0, 1, 2, 3]
+    assert node_offsets("centred", 4) == [-2, -1, 0, 1]
+    assert node_offsets("centred", 5) == [-2, -1, 0, 1, 2]
     with pytest.raises(ValueError, match="unknown formation shape"):
         leader_node_index("vee", 3)
 
