@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import functools
 import math
+import socket
 import sys
 import time
 import traceback
@@ -82,22 +82,70 @@ class StubConfig:
         return PX4_DEFAULT_HOME
 
 
-class _Endpoint(asyncio.DatagramProtocol):
-    """One vehicle's UDP socket."""
+class _Endpoint:
+    """One vehicle's UDP socket, drained on every readiness callback.
 
-    def __init__(self, stub: Stub, index: int) -> None:
+    PX4's MAVLink receiver thread reads everything the socket holds; asyncio's datagram
+    transport reads one datagram per loop iteration, which after a stall would leave the
+    vehicles flying on setpoints as old as the stall while fresher ones wait unread.
+    """
+
+    DRAIN_MAX = 1024  # datagrams per callback, so one flooded vehicle cannot starve the rest
+
+    def __init__(self, stub: Stub, index: int, port: int) -> None:
         self.stub = stub
         self.index = index
-        self.transport: asyncio.DatagramTransport | None = None
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.setblocking(False)
+            self.sock.bind(("0.0.0.0", port))
+        except OSError:
+            self.sock.close()
+            raise
+        self.port = int(self.sock.getsockname()[1])
+        self._loop = asyncio.get_running_loop()
+        self._loop.add_reader(self.sock.fileno(), self._read_ready)
 
-    def connection_made(self, transport: asyncio.BaseTransport) -> None:
-        self.transport = transport  # type: ignore[assignment]
+    def _read_ready(self) -> None:
+        for _ in range(self.DRAIN_MAX):
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:  # e.g. ICMP port unreachable: nobody listening yet
+                self.stub.socket_errors += 1
+                return
+            self.stub._on_datagram(self.index, data, addr)
 
-    def datagram_received(self, data: bytes, addr: tuple[str | Any, int]) -> None:
-        self.stub._on_datagram(self.index, data, addr)
+    @property
+    def closed(self) -> bool:
+        return self.sock.fileno() < 0
 
-    def error_received(self, exc: Exception) -> None:
-        self.stub.socket_errors += 1  # e.g. ICMP port unreachable: nobody listening yet
+    def sendto(self, data: bytes, addr: tuple[str, int]) -> None:
+        """Send one datagram (OSError when the kernel refuses it)."""
+        self.sock.sendto(data, addr)
+
+    def close(self) -> None:
+        if not self.closed:
+            self._loop.remove_reader(self.sock.fileno())
+            self.sock.close()
+
+
+async def _sleep_after_poll(delay: float) -> None:
+    """Sleep ``delay`` wall seconds, and never resume before the loop has read its sockets.
+
+    ``asyncio.sleep(0)`` after a late tick would resume before the next poll, so the step
+    would judge COM_OF_LOSS_T on setpoints that arrived but were not read yet. A timer
+    due now runs only after the poll."""
+    loop = asyncio.get_running_loop()
+    done = loop.create_future()
+    loop.call_at(loop.time() + max(delay, 0.0), _resolve, done)
+    await done
+
+
+def _resolve(future: asyncio.Future[None]) -> None:
+    if not future.done():
+        future.set_result(None)
 
 
 class Stub:
@@ -172,14 +220,11 @@ class Stub:
     # ------------------------------------------------------------ lifecycle
     async def start(self) -> None:
         """Bind every endpoint and start the clock."""
-        loop = asyncio.get_running_loop()
         for i in range(self.n):
             port = self.config.bind_base_port + i if self.config.bind_base_port else 0
-            transport, proto = await loop.create_datagram_endpoint(
-                functools.partial(_Endpoint, self, i), local_addr=("0.0.0.0", port)
-            )
-            self.endpoints.append(proto)
-            self.local_ports.append(transport.get_extra_info("sockname")[1])
+            endpoint = _Endpoint(self, i, port)
+            self.endpoints.append(endpoint)
+            self.local_ports.append(endpoint.port)
         self._snapshot()
         self._wall_start = time.monotonic()
         self._task = asyncio.create_task(self._run(), name="sitl-stub-clock")
@@ -192,8 +237,7 @@ class Stub:
                 await self._task
             self._task = None
         for ep in self.endpoints:
-            if ep.transport is not None:
-                ep.transport.close()
+            ep.close()
 
     async def __aenter__(self) -> Stub:
         await self.start()
@@ -316,8 +360,7 @@ class Stub:
         last = time.monotonic()
         next_wake = last + tick
         while True:
-            delay = next_wake - time.monotonic()
-            await asyncio.sleep(max(delay, 0.0))
+            await _sleep_after_poll(next_wake - time.monotonic())
             now_wall = time.monotonic()
             advance = min((now_wall - last) * self.config.speed, MAX_TICK_ADVANCE)
             last = now_wall
@@ -442,10 +485,9 @@ class Stub:
         """Bundle frames into datagrams (≤ MAX_DATAGRAM) and send them to the partner."""
         self.messages_out += len(frames)
         if len(frames) < 8 and self._no_faults():
-            transport = self.endpoints[i].transport
-            if transport is not None and not self.killed[i]:
+            if not self.endpoints[i].closed and not self.killed[i]:
                 try:
-                    transport.sendto(b"".join(frames), self.partners[i])
+                    self.endpoints[i].sendto(b"".join(frames), self.partners[i])
                     self.datagrams_out += 1
                 except OSError:
                     self.socket_errors += 1
@@ -475,11 +517,10 @@ class Stub:
             self._raw_send(i, data)
 
     def _raw_send(self, i: int, data: bytes) -> None:
-        transport = self.endpoints[i].transport
-        if transport is None or transport.is_closing() or self.killed[i]:
+        if self.endpoints[i].closed or self.killed[i]:
             return
         try:
-            transport.sendto(data, self.partners[i])
+            self.endpoints[i].sendto(data, self.partners[i])
             self.datagrams_out += 1
         except OSError:
             self.socket_errors += 1

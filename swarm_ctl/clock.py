@@ -13,6 +13,27 @@ import asyncio
 import time
 
 
+async def sleep_after_poll(wall_seconds: float) -> None:
+    """Sleep, and never resume before the event loop has polled its sockets once.
+
+    ``asyncio.sleep(0)`` puts the task straight back on the ready queue, ahead of the
+    next poll: after a stall (a GC pause, a slow tick) a late tick would then judge
+    silence and compute setpoints on telemetry that has arrived but is not read yet. A
+    timer that is already due runs only after the loop's next poll, and every socket
+    reader drains its socket (:mod:`swarm_ctl.transport`), so the task resumes on state
+    as fresh as the wire.
+    """
+    loop = asyncio.get_running_loop()
+    done = loop.create_future()
+    loop.call_at(loop.time() + wall_seconds, _resolve, done)
+    await done
+
+
+def _resolve(future: asyncio.Future[None]) -> None:
+    if not future.done():  # cancelled meanwhile
+        future.set_result(None)
+
+
 class VehicleClock:
     """Monotonic vehicle time in seconds since the clock was made, ``speed`` × wall."""
 
@@ -31,8 +52,8 @@ class VehicleClock:
         return vehicle_seconds / self.speed
 
     async def sleep(self, vehicle_seconds: float) -> None:
-        """Sleep for a span of vehicle time."""
-        await asyncio.sleep(max(0.0, vehicle_seconds) / self.speed)
+        """Sleep for a span of vehicle time; even a span of 0 lets the loop read first."""
+        await sleep_after_poll(max(0.0, vehicle_seconds) / self.speed)
 
     async def sleep_until(self, t: float) -> None:
         """Sleep until vehicle time ``t`` (returns at once if it has passed)."""
@@ -51,6 +72,7 @@ class Ticker:
         self.period = period
         self.next = clock.now()
         self.late = 0
+        self.worst_lag = 0.0  # vehicle s: the longest the loop kept a tick waiting
 
     async def wait(self) -> float:
         """Wait for the next tick; returns its scheduled vehicle time."""
@@ -58,6 +80,8 @@ class Ticker:
         now = self.clock.now()
         if now > self.next + self.period:
             self.late += 1
+            self.worst_lag = max(self.worst_lag, now - self.next)
             self.next = now
         await self.clock.sleep_until(self.next)
+        self.worst_lag = max(self.worst_lag, self.clock.now() - self.next)
         return self.next

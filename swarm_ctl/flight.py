@@ -79,6 +79,7 @@ class FlightResult:
     leader_changes: list[dict[str, Any]] = field(default_factory=list)
     core_events: list[Event] = field(default_factory=list)  # as the control core gave them
     late_ticks: int = 0  # control ticks that fell a whole period behind
+    worst_tick_lag: float = 0.0  # vehicle s: the longest stall of the control loop
     final_formation_error: float = math.inf  # of the vehicles still in the formation
     t_end: float = 0.0
 
@@ -286,6 +287,7 @@ class Flight:
             if t - self.t_start > self.m.flight.timeout:
                 raise Abort(f"flight timeout after {self.m.flight.timeout:g} s")
             self.result.late_ticks = ticker.late
+            self.result.worst_tick_lag = ticker.worst_lag
 
     def _supervise(self, t: float) -> None:
         drops = supervisor.check(

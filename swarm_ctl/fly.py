@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import json
 import signal
-from collections.abc import AsyncIterator, Callable, Sequence
+from collections.abc import AsyncIterator, Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -103,7 +104,7 @@ async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutc
     view = TerminalView() if opts.live else None
     stub: EmbeddedStub | None = None
     try:
-        with FlightLog(opts.log_dir, mission_path) as log:
+        with _frozen_heap(), FlightLog(opts.log_dir, mission_path) as log:
             async with _vehicles(mission, opts) as (links, clock, stub):
                 home = (mission.home.lat, mission.home.lon, mission.home.alt)
                 swarm = Swarm(
@@ -130,6 +131,24 @@ async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutc
         for sig in sigs:
             loop.remove_signal_handler(sig)
     return FlyOutcome(result, metrics, report, opts.log_dir)
+
+
+@contextlib.contextmanager
+def _frozen_heap() -> Iterator[None]:
+    """Keep the cyclic garbage collector's full passes short while vehicles fly.
+
+    A full (generation 2) pass walks every object the process holds: numba, llvmlite,
+    pydantic and numpy make that 150-170 ms measured in a long-lived process, three
+    missed control ticks at 20 Hz and, against a sped-up stub, past PX4's offboard
+    timeout. Everything alive at take-off lives for the whole flight anyway, so it is
+    moved out of the collector's sight (``gc.freeze``) and given back afterwards.
+    """
+    gc.collect()
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 def _fan_out(
@@ -160,6 +179,7 @@ def _finish_log(
         "arrived": result.arrived,
         "drops": [{"vehicle": d.vehicle_id, "t": d.t, "reason": d.reason} for d in result.drops],
         "late_ticks": result.late_ticks,
+        "worst_tick_lag": result.worst_tick_lag,
         "formation_error_active": result.final_formation_error,
     }
     if report is not None:

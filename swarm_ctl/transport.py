@@ -1,9 +1,11 @@
 """Byte transports for MAVLink links: UDP (in/out), TCP and serial, all non-blocking.
 
 A transport moves bytes only; framing and parsing live in :mod:`swarm_ctl.mavconn`.
-UDP and TCP use asyncio's own machinery. A serial port has no asyncio driver in the
-standard library, so its blocking reads and writes run on two worker threads that hand
-data to the event loop; nothing blocking ever runs on the loop itself.
+UDP reads its own non-blocking socket from the event loop's reader callbacks, draining
+it each time (see :class:`_Udp`); TCP uses asyncio's streams. A serial port has no
+asyncio driver in the standard library, so its blocking reads and writes run on two
+worker threads that hand data to the event loop; nothing blocking ever runs on the
+loop itself.
 """
 
 from __future__ import annotations
@@ -11,13 +13,18 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import queue
+import socket
 import threading
 from collections.abc import Callable
-from typing import Protocol, cast
+from typing import Protocol
 
 from swarm_ctl.links import Link
 
 OnData = Callable[[bytes], None]
+
+UDP_MAX_DATAGRAM = 65535
+UDP_DRAIN_MAX = 1024  # datagrams per readiness callback, so one flooded link cannot starve the rest
+UDP_RCVBUF = 1 << 20  # room for a stall's worth of telemetry
 
 
 class Transport(Protocol):
@@ -37,38 +44,72 @@ class Transport(Protocol):
         ...
 
 
-class _Udp(asyncio.DatagramProtocol):
-    """UDP endpoint. ``udpin`` latches the first sender as its peer, as PX4 does."""
+class _Udp:
+    """UDP endpoint. ``udpin`` latches the first sender as its peer, as PX4 does.
 
-    def __init__(self, on_data: OnData, remote: tuple[str, int] | None) -> None:
+    Not asyncio's datagram transport: that reads one datagram per socket per loop
+    iteration, so after the loop stalls (a GC pause, a slow tick) the flight would act on
+    telemetry up to the whole stall old while newer datagrams wait unread in the socket.
+    Each readiness callback here drains the socket, so once the loop has polled its
+    sockets the fleet state is as fresh as the wire.
+    """
+
+    def __init__(self, sock: socket.socket, on_data: OnData, remote: tuple[str, int] | None):
+        self.sock = sock
         self.on_data = on_data
         self.remote = remote
-        self.transport: asyncio.DatagramTransport | None = None
+        self._loop = asyncio.get_running_loop()
+        self._loop.add_reader(sock.fileno(), self._read_ready)
 
-    def connection_made(self, transport: asyncio.BaseTransport) -> None:
-        self.transport = cast(asyncio.DatagramTransport, transport)
-
-    def datagram_received(self, data: bytes, addr: tuple[str | int, ...]) -> None:
-        if self.remote is None:
-            self.remote = (str(addr[0]), int(addr[1]))
-        self.on_data(data)
-
-    def error_received(self, exc: Exception) -> None:
-        """ICMP port unreachable and the like: the vehicle is not there (yet)."""
+    def _read_ready(self) -> None:
+        for _ in range(UDP_DRAIN_MAX):
+            try:
+                data, addr = self.sock.recvfrom(UDP_MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:  # ICMP port unreachable and the like: not there (yet)
+                return
+            if self.remote is None:
+                self.remote = (str(addr[0]), int(addr[1]))
+            self.on_data(data)
 
     def send(self, data: bytes) -> bool:
-        if self.transport is None or self.remote is None or self.transport.is_closing():
+        if self.remote is None or self.sock.fileno() < 0:
             return False
-        self.transport.sendto(data, self.remote)
+        try:
+            self.sock.sendto(data, self.remote)
+        except OSError:  # buffer full or no route: a lost datagram, as on a radio
+            return False
         return True
 
     def close(self) -> None:
-        if self.transport is not None:
-            self.transport.close()
+        if self.sock.fileno() >= 0:
+            self._loop.remove_reader(self.sock.fileno())
+            self.sock.close()
+
+    @property
+    def port(self) -> int:
+        """The local port (useful with port 0)."""
+        return int(self.sock.getsockname()[1])
 
     @property
     def peer(self) -> str:
         return f"{self.remote[0]}:{self.remote[1]}" if self.remote else "(no peer yet)"
+
+
+def _udp_socket(host: str, port: int) -> socket.socket:
+    """A bound non-blocking UDP socket (OSError if the address is unusable)."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_DGRAM)
+    try:
+        sock.setblocking(False)
+        with contextlib.suppress(OSError):  # the kernel caps it at rmem_max
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF)
+        sock.bind((host, port))
+    except OSError:
+        sock.close()
+        raise
+    return sock
 
 
 class _Tcp:
@@ -152,16 +193,10 @@ async def open_transport(link: Link, on_data: OnData) -> Transport:
     """Open the transport a link URL names; OSError if the address is unusable."""
     loop = asyncio.get_running_loop()
     if link.kind == "udpin":
-        _, proto = await loop.create_datagram_endpoint(
-            lambda: _Udp(on_data, None), local_addr=(link.host, link.port)
-        )
-        return proto
+        return _Udp(_udp_socket(link.host, link.port), on_data, None)
     if link.kind == "udpout":
-        remote = (link.host, link.port)
-        _, proto = await loop.create_datagram_endpoint(
-            lambda: _Udp(on_data, remote), local_addr=("0.0.0.0", 0)
-        )
-        return proto
+        wildcard = "::" if ":" in link.host else "0.0.0.0"
+        return _Udp(_udp_socket(wildcard, 0), on_data, (link.host, link.port))
     if link.kind == "tcp":
         reader, writer = await asyncio.open_connection(link.host, link.port)
         return _Tcp(reader, writer, on_data)

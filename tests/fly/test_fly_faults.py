@@ -10,11 +10,13 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 import yaml
 from pymavlink import mavutil
 
+from swarm_ctl.flight import Flight
 from swarm_ctl.fly import FlyOutcome
 from tests.fly.conftest import ROOT, fly_file, lean, next_base
 
@@ -227,3 +229,30 @@ def test_ctrl_c_mid_flight_lands_everyone_and_keeps_the_log(tmp_path: Path) -> N
 
 if __name__ == "__main__":  # pragma: no cover
     asyncio.run(test_follower_killed_mid_flight(Path("/tmp/x")))
+
+
+async def test_a_controller_stall_is_not_mistaken_for_silent_vehicles(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The controller itself stalls (a GC pause, a slow tick) for longer than the link
+    timeout, though not for PX4's offboard timeout (raised here, as a user flying over
+    a slow link would): nobody may be dropped. The late tick must read the telemetry
+    waiting in the sockets before it judges silence."""
+    path = lean(DEFAULT, tmp_path / "m.yaml", px4_params={"COM_OF_LOSS_T": 4.0})
+    stall = 2.5  # vehicle s: past the 1.5 s link timeout, under COM_OF_LOSS_T
+    stalled: list[float] = []
+    tick = Flight._formation_tick
+
+    def stalling_tick(self: Flight, t: float, *args: Any) -> None:
+        if not stalled and t > 20.0:
+            stalled.append(t)
+            time.sleep(self.clock.wall(stall))  # the stall itself, injected
+        tick(self, t, *args)
+
+    monkeypatch.setattr(Flight, "_formation_tick", stalling_tick)
+    out = await fly_file(path, tmp_path / "log", speed=4.0)
+    assert stalled
+    assert out.result.ok, out.result.reason
+    assert drops(out) == {}
+    assert out.result.worst_tick_lag >= stall - 1 / 20  # the next tick ran that late
+    assert_all_down(out)

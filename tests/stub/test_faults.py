@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import os
 import random
 import struct
 import time
@@ -14,6 +13,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from sitl_stub import FaultPlan, Stub, StubConfig
 from sitl_stub.modes import Mode
 from sitl_stub.wire import x25crc
+from swarm_ctl.clock import sleep_after_poll
 from tests.stub.conftest import Gcs, open_gcs, until
 from tests.stub.test_commands import ACCEPTED, ARM, take_off
 
@@ -108,7 +108,7 @@ async def test_hostile_datagrams_never_crash(stub_and_gcs: tuple[Stub, Gcs]) -> 
     raw = good.pack(gcs.mav)
     cl = mavlink.MAVLink_command_long_message
     for _ in range(300):
-        gcs.send_raw(os.urandom(rng.randrange(0, 300)))
+        gcs.send_raw(rng.randbytes(rng.randrange(0, 300)))
         gcs.send_raw(raw[: rng.randrange(1, len(raw))])  # truncated
         gcs.send_raw(b"\xfd" * rng.randrange(1, 40))
         # Valid CRC, hostile content: random payload of every handled message type.
@@ -119,7 +119,7 @@ async def test_hostile_datagrams_never_crash(stub_and_gcs: tuple[Stub, Gcs]) -> 
             (20, mavlink.MAVLink_param_request_read_message),
             (11, mavlink.MAVLink_set_mode_message),
         ):
-            payload = os.urandom(rng.randrange(1, cls.unpacker.size + 1))
+            payload = rng.randbytes(rng.randrange(1, cls.unpacker.size + 1))
             gcs.send_raw(_frame(msgid, cls.crc_extra, payload))
         await asyncio.sleep(0.002)  # pace the flood so the socket buffer does not overflow
     # NaN / inf everywhere in a well-formed command
@@ -129,3 +129,17 @@ async def test_hostile_datagrams_never_crash(stub_and_gcs: tuple[Stub, Gcs]) -> 
     assert (await gcs.command(31000)).result == 3  # still answering
     assert stub.truth()["datagrams"]["handler_errors"] == 0, stub.last_error
     assert (await gcs.command(ARM, 1)).result in (ACCEPTED, 1)
+
+
+async def test_a_stall_backlog_is_read_in_one_poll(stub_and_gcs: tuple[Stub, Gcs]) -> None:
+    """PX4's receiver reads all it is sent; so does the stub after its loop stalled.
+
+    The heartbeats are sent with nothing awaited, so they wait in the vehicle's socket
+    as they would behind a stall. One poll of the loop later the stub has read them all.
+    """
+    stub, gcs = stub_and_gcs
+    before = stub.truth()["datagrams"]["in"]
+    for _ in range(100):
+        gcs.heartbeat()
+    await sleep_after_poll(0.0)
+    assert stub.truth()["datagrams"]["in"] - before >= 100
