@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import gc
 import json
 import signal
 import sys
@@ -139,6 +140,10 @@ async def run(config: StubConfig, report: Path | None, duration: float | None) -
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
     async with Stub(config) as stub:
+        # PX4 has no garbage collector: keep the process's start-up heap (numpy, scipy,
+        # pymavlink) out of the collector's full passes, which would stall every vehicle.
+        gc.collect()
+        gc.freeze()
         first, last = config.base_port, config.base_port + stub.n - 1
         print(
             f"sitl-stub: {stub.n} vehicles up, sending to {config.target_host}:{first}..{last}, "
