@@ -81,13 +81,10 @@ def test_fig8_trapped_leader_is_replaced(fig8: tuple[Any, dict[str, Any]]) -> No
     assert change["t"] - traj.t[0] == pytest.approx(sim_change["t"], abs=10.0)
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="until the stub honoured MPC_ACC_HOR_MAX the old leader often dithered at the "
-    "edge of the U's detection range; it has escaped in every flight since (3 of 3), kept "
-    "non-strict until it has a longer record on loaded machines",
-)
 def test_fig8_old_leader_escapes_and_rejoins(fig8: tuple[Any, dict[str, Any]]) -> None:
+    # A non-strict xfail until the stub honoured MPC_ACC_HOR_MAX (the old leader used to
+    # dither at the edge of the U's detection range); it then escaped in every flight,
+    # 14 of 14 over three sessions, two of them flown side by side on a loaded machine.
     out, _ = fig8
     traj = read_trajectory(out.log_dir / "trajectory.csv")
     (change,) = out.metrics["leader_changes"]
