@@ -131,39 +131,38 @@ async def test_serial_over_a_pty() -> None:
     os.close(slave)
 
 
-async def test_after_a_stall_one_poll_reads_everything_waiting() -> None:
-    """A loop that stalled (GC pause, slow tick) resumes on the newest telemetry.
+async def _stalled_sends(count: int) -> tuple[list[object], MavConnection]:
+    """A udpin connection and ``count`` SYSTEM_TIME datagrams already waiting for it.
 
-    The datagrams are sent while the loop is not running (a blocking send from inside
-    the coroutine, nothing awaited), as if the loop had stalled while they arrived. One
-    zero-length clock sleep later every one of them has been parsed, in order.
-    """
+    They are sent with blocking sends and nothing awaited, so the loop does not run
+    while they arrive: what a stall of the loop looks like from the socket's side."""
     port = free_udp_port()
     got, on_msg = _collector()
     conn = MavConnection(0, parse_link(f"udpin://127.0.0.1:{port}"), on_msg, None)  # type: ignore[arg-type]
     await conn.open()
     mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as vehicle:
-        for k in range(200):
+        for k in range(count):
             msg = mavlink2.MAVLink_system_time_message(k, k)
             vehicle.sendto(msg.pack(mav), ("127.0.0.1", port))
             mav.seq = (mav.seq + 1) % 256
-        await VehicleClock(speed=5.0).sleep(0.0)
+    return got, conn
+
+
+async def test_after_a_stall_one_poll_reads_everything_waiting() -> None:
+    """A loop that stalled (GC pause, slow tick) resumes on the newest telemetry: one
+    zero-length clock sleep later every waiting datagram has been parsed, in order."""
+    got, conn = await _stalled_sends(200)
+    await VehicleClock(speed=5.0).sleep(0.0)
     assert [m.time_boot_ms for m in got] == list(range(200))  # type: ignore[attr-defined]
     conn.close()
 
 
 async def test_a_bare_yield_would_resume_before_the_sockets_are_read() -> None:
     """Why the clock never yields with asyncio.sleep(0): the task runs ahead of the poll."""
-    port = free_udp_port()
-    got, on_msg = _collector()
-    conn = MavConnection(0, parse_link(f"udpin://127.0.0.1:{port}"), on_msg, None)  # type: ignore[arg-type]
-    await conn.open()
-    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as vehicle:
-        vehicle.sendto(mavlink2.MAVLink_system_time_message(1, 1).pack(mav), ("127.0.0.1", port))
-        await asyncio.sleep(0)
-        assert got == []  # the telemetry is there, unread
-        await VehicleClock().sleep(0.0)
-        assert len(got) == 1
+    got, conn = await _stalled_sends(1)
+    await asyncio.sleep(0)
+    assert got == []  # the telemetry is there, unread
+    await VehicleClock().sleep(0.0)
+    assert len(got) == 1
     conn.close()
