@@ -40,11 +40,15 @@ ALTITUDE = 141
 EXTENDED_SYS_STATE = 245
 HOME_POSITION = 242
 
+#: PX4's MAVLINK_MODE_ONBOARD defaults (mavlink_main.cpp), which SITL's offboard link
+#: (14540 + i) runs with. Streams the stub cannot encode are left out; GPS_RAW_INT, which
+#: PX4 sends at every GPS update, is off.
 ONBOARD_RATES: dict[int, float] = {
-    LOCAL_POSITION_NED: 100.0,
+    LOCAL_POSITION_NED: 30.0,
     ATTITUDE: 100.0,
-    ATTITUDE_QUATERNION: 100.0,
+    ATTITUDE_QUATERNION: 50.0,
     GLOBAL_POSITION_INT: 50.0,
+    GPS_GLOBAL_ORIGIN: 1.0,
     ALTITUDE: 10.0,
     POSITION_TARGET_LOCAL_NED: 10.0,
     TIMESYNC: 10.0,

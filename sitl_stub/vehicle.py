@@ -6,8 +6,10 @@ fixed period. It answers with outgoing messages (``Out``), requests to the telem
 scheduler (``SetInterval`` / ``SendNow``), and exposes ``guidance`` for the dynamics.
 
 The rules imitate PX4's commander and navigator as a ground station sees them: arming
-checks and refusals, mode switching, the offboard proof of life, failsafes with the
-COM_FAIL_ACT_T hold, auto-disarm, and takeoff / land / RTL flown as PX4 flies them.
+checks and refusals, mode switching, the offboard proof of life, failsafes (offboard
+loss acts at once, GCS loss and battery after the COM_FAIL_ACT_T hold), auto-disarm,
+and takeoff / land / RTL flown as PX4 flies them. Where this departs from
+``PX4_FACTS.md``, ``docs/px4-behaviour.md`` says why.
 """
 
 from __future__ import annotations
@@ -689,7 +691,10 @@ class Vehicle:
     def _failsafes(self, now: float, out: list[Action]) -> None:
         lost = self.intent == Mode.OFFBOARD and not self.offboard_signal(now)
         if lost and self.failsafe is None:
-            self._start_failsafe(now, "offboard", self._offboard_loss_action(now), out)
+            # PX4's mode fallback (failsafe.cpp checkModeFallback): a pilot may always
+            # take over, so COM_FAIL_ACT_T's hold does not apply: COM_OBL_RC_ACT at once.
+            fallback = self._offboard_loss_action(now)
+            self._start_failsafe(now, "offboard", fallback, out, delayed=False)
         gcs_act = int(self.params["NAV_DLL_ACT"])
         gcs_lost = gcs_act > 0 and self.in_air and not self.gcs_connected(now)
         if gcs_lost and (self.failsafe is None or self.failsafe.cause != "gcs"):
@@ -712,23 +717,34 @@ class Vehicle:
         return {3: Mode.RTL, 4: Mode.LAND, 5: Mode.LOITER}.get(act, "disarm")
 
     def _start_failsafe(
-        self, now: float, cause: str, action: Mode | str, out: list[Action], sticky: bool = False
+        self,
+        now: float,
+        cause: str,
+        action: Mode | str,
+        out: list[Action],
+        sticky: bool = False,
+        delayed: bool = True,
     ) -> None:
-        """Enter a failsafe: Hold now, the action after COM_FAIL_ACT_T (at once if a
-        failsafe had already acted, as PX4 does not hold twice)."""
+        """Enter a failsafe.
+
+        ``delayed`` (PX4's UserTakeoverAllowed::Auto: GCS loss, battery): Hold now and
+        the action after COM_FAIL_ACT_T, so a pilot can take over first; at once if a
+        failsafe had already acted, as PX4 does not hold twice. Not ``delayed`` (a mode
+        fallback: offboard loss): the action in this very step."""
         acted_before = self.failsafe is not None and self.failsafe.acted
         self.failsafe = Failsafe(cause, now, action, sticky=sticky)
-        if acted_before:
+        if acted_before or not delayed:
             self.failsafe.since = now - self.params["COM_FAIL_ACT_T"]
         text = {
             "offboard": "No offboard signal",
             "gcs": "No connection to the GCS",
-            "battery": "Emergency battery level",
+            "battery": "Battery level",
         }[cause]
-        out.append(self._text(SEV_CRITICAL, f"Failsafe: {text}, holding"))
+        holding = ", holding" if delayed and not acted_before else ""
+        out.append(self._text(SEV_CRITICAL, f"Failsafe: {text}{holding}"))
         self._log(now, f"failsafe {cause}")
-        # Hold first for COM_FAIL_ACT_T (immediately if the action is Hold anyway).
-        self._set_mode(Mode.LOITER if self.in_air else self.mode, now, intent=False)
+        if delayed and not acted_before:
+            self._set_mode(Mode.LOITER if self.in_air else self.mode, now, intent=False)
 
     def _clear_failsafe(self, now: float) -> None:
         fs = self.failsafe
@@ -771,9 +787,9 @@ class Vehicle:
         if not self.in_air or act == 0 or level < BAT_CRITICAL:
             return
         target = Mode.LAND if act == 2 or level >= BAT_EMERGENCY else Mode.RTL
-        out.append(self._text(SEV_CRITICAL, f"Battery failsafe: {target.label}"))
-        self.failsafe = Failsafe("battery", now, target, acted=True, sticky=True)
-        self._set_mode(target, now, intent=False)
+        if self.failsafe is not None and _severity(self.failsafe.action) >= _severity(target):
+            return
+        self._start_failsafe(now, "battery", target, out, sticky=True)
 
     def fail_battery(self, now: float) -> None:
         """Fault injection: the battery reports failure and collapses to empty."""

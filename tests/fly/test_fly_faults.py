@@ -66,7 +66,7 @@ async def test_leader_killed_triggers_reelection(tmp_path: Path) -> None:
     ("bat_act", "expected"),
     [
         (0, ("battery critical",)),
-        (2, ("failsafe", "not offboard (now AUTO.LAND)", "battery critical")),
+        (2, ("failsafe", "not offboard (now AUTO.LOITER)", "battery critical")),
     ],
     ids=["px4-warns-only", "px4-lands-it"],
 )
@@ -74,10 +74,11 @@ async def test_battery_failure_in_flight(
     tmp_path: Path, bat_act: int, expected: tuple[str, ...]
 ) -> None:
     """COM_LOW_BAT_ACT = 0 (PX4's default) only warns: we drop the vehicle and land it.
-    With a PX4 battery failsafe configured, PX4 takes it and we let go -- or, when the
-    critical BATTERY_STATUS reaches us before the 1 Hz HEARTBEAT with the new mode (as
-    it can with real PX4 too), we command the same landing ourselves first. Either way
-    the vehicle must end in AUTO.LAND and on the ground."""
+    With a PX4 battery failsafe configured, PX4 takes it (Hold for COM_FAIL_ACT_T, so a
+    pilot could take over, then Land) and we let go -- or, when the critical
+    BATTERY_STATUS reaches us before the 1 Hz HEARTBEAT with the new mode (as it can
+    with real PX4 too), we command the landing ourselves first. Either way the vehicle
+    must end in AUTO.LAND and on the ground."""
     path = lean(DEFAULT, tmp_path / "m.yaml")
     args = ["--battery-fail=3@30", f"--param=COM_LOW_BAT_ACT={bat_act}"]
     out = await fly_file(path, tmp_path / "log", stub_args=args)

@@ -41,16 +41,24 @@ async def test_offboard_loss_holds_then_resumes(stub_and_gcs: tuple[Stub, Gcs]) 
     assert stub.vehicles[0].failsafe is None
 
 
-async def test_offboard_loss_lands_after_com_fail_act_t(base_port: int) -> None:
+async def test_offboard_loss_lands_at_once(base_port: int) -> None:
+    """COM_OBL_RC_ACT = 4 lands as soon as COM_OF_LOSS_T has passed, with no Hold first:
+    offboard loss is PX4's mode fallback, which a pilot may always take over, so
+    COM_FAIL_ACT_T's hold (failsafe framework, UserTakeoverAllowed::Auto only) does not
+    apply to it."""
     cfg = StubConfig(vehicles=1, base_port=base_port, speed=8.0, params={"COM_OBL_RC_ACT": 4})
     async with Stub(cfg) as stub:
         gcs = await open_gcs(base_port)
         gcs.start_heartbeats()
         await start_offboard(stub, gcs)
-        await gcs.heartbeat_from_vehicle(lambda m: mode_of(m) == Mode.LOITER)
-        t_hold = stub.sim_time
+        t_last = stub.vehicles[0].last_setpoint
+        since = gcs.mark()
         await gcs.heartbeat_from_vehicle(lambda m: mode_of(m) == Mode.LAND, timeout=5)
-        assert 4.5 <= stub.sim_time - t_hold <= 6.5  # COM_FAIL_ACT_T = 5 s of hold first
+        log = stub.vehicles[0].log
+        land_at = next(e.t for e in log if e.event == Mode.LAND.label and e.t > t_last)
+        assert 1.0 <= land_at - t_last <= 1.2  # COM_OF_LOSS_T = 1 s, then Land
+        modes = {mode_of(m) for m in gcs.messages[since:] if m.get_type() == "HEARTBEAT"}
+        assert Mode.LOITER not in modes
         await until(lambda: not stub.vehicles[0].armed, timeout=10)
         gcs.close()
 
@@ -75,7 +83,11 @@ async def test_battery_failure_refuses_arming_and_lands(base_port: int) -> None:
         gcs.start_heartbeats()
         await take_off(stub, gcs)
         stub.fail_battery(1)
-        await gcs.heartbeat_from_vehicle(lambda m: mode_of(m) == Mode.LAND)
+        failed_at = stub.sim_time
+        # A battery failsafe may be taken over by a pilot: Hold for COM_FAIL_ACT_T first.
+        await gcs.heartbeat_from_vehicle(lambda m: mode_of(m) == Mode.LOITER)
+        await gcs.heartbeat_from_vehicle(lambda m: mode_of(m) == Mode.LAND, timeout=10)
+        assert 4.5 <= stub.sim_time - failed_at <= 6.5  # COM_FAIL_ACT_T = 5 s
         status = await gcs.wait_type("SYS_STATUS", since=gcs.mark())
         assert not status.onboard_control_sensors_health & 0x2000000  # battery unhealthy
         assert not status.onboard_control_sensors_health & 0x10000000  # not armable

@@ -132,8 +132,9 @@ async def test_mavsdk_flies_two_vehicles(two_vehicle_stub: tuple[Stub, int]) -> 
 @pytest.mark.slow
 @pytest.mark.timeout(120)
 async def test_mavsdk_sees_offboard_loss_failsafe(two_vehicle_stub: tuple[Stub, int]) -> None:
-    """Vehicle 1's uplink dies mid-offboard: MAVSDK sees Hold, then the COM_OBL_RC_ACT land.
-    Vehicle 2 keeps streaming and stays in offboard."""
+    """Vehicle 1's uplink dies mid-offboard: MAVSDK sees the COM_OBL_RC_ACT land once
+    COM_OF_LOSS_T has passed, with no Hold first (a mode fallback is not delayed by
+    COM_FAIL_ACT_T). Vehicle 2 keeps streaming and stays in offboard."""
     stub, base = two_vehicle_stub
     drones = [await connect(base), await connect(base + 1)]
     try:
@@ -145,14 +146,17 @@ async def test_mavsdk_sees_offboard_loss_failsafe(two_vehicle_stub: tuple[Stub, 
             await d.offboard.start()
         for d in drones:
             await first(d.telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.OFFBOARD)
+        seen: list[FlightMode] = []
+
+        def landing(mode: FlightMode) -> bool:
+            seen.append(mode)
+            return bool(mode == FlightMode.LAND)
+
         stub.set_link_drop(1, up=1.0)  # MAVSDK keeps sending, nothing arrives
         t0 = time.monotonic()
-        await first(drones[0].telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD)
-        held = time.monotonic()
-        await first(drones[0].telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.LAND)
-        # COM_OF_LOSS_T (1 s) to hold, COM_FAIL_ACT_T (5 s) of hold before landing.
-        assert (held - t0) * SPEED < 3.0
-        assert 3.5 < (time.monotonic() - held) * SPEED < 8.0
+        await first(drones[0].telemetry.subscribe_flight_mode(), landing)
+        assert (time.monotonic() - t0) * SPEED < 3.0  # COM_OF_LOSS_T = 1 s, then Land
+        assert FlightMode.HOLD not in seen
         assert await drones[1].telemetry.flight_mode() == FlightMode.OFFBOARD
         assert stub.vehicles[1].mode == Mode.OFFBOARD
         await first(drones[0].telemetry.subscribe_armed(), lambda a: not a, 40)

@@ -35,9 +35,12 @@ async def test_default_onboard_rates(base_port: int) -> None:
         start = stub.sim_time
         await until(lambda: stub.sim_time - start > 2.1)
         got = [m.get_type() for m in gcs.messages[since:]]
-        # 100 Hz streams run at the 100 Hz tick; lower rates are exact
-        assert got.count("LOCAL_POSITION_NED") >= 150
+        # PX4's onboard profile: 100 Hz streams run at the 100 Hz tick, lower rates exact
+        assert got.count("ATTITUDE") >= 150
+        assert 58 <= got.count("LOCAL_POSITION_NED") <= 68
+        assert 80 <= got.count("ATTITUDE_QUATERNION") <= 110
         assert 80 <= got.count("GLOBAL_POSITION_INT") <= 110
+        assert 1 <= got.count("GPS_GLOBAL_ORIGIN") <= 3
         assert 18 <= got.count("ALTITUDE") <= 22
         assert 9 <= got.count("SYS_STATUS") <= 11
         assert 1 <= got.count("HEARTBEAT") <= 3
@@ -185,5 +188,5 @@ async def test_rates_are_simulated_time_rates(base_port: int) -> None:
         assert stream_period(gcs, "POSITION_TARGET_LOCAL_NED", since) == pytest.approx(
             0.1, rel=0.05
         )
-        assert stream_period(gcs, "LOCAL_POSITION_NED", since) == pytest.approx(0.01, rel=0.25)
+        assert stream_period(gcs, "ATTITUDE", since) == pytest.approx(0.01, rel=0.25)
         gcs.close()
