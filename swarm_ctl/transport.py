@@ -88,11 +88,6 @@ class _Udp:
             self.sock.close()
 
     @property
-    def port(self) -> int:
-        """The local port (useful with port 0)."""
-        return int(self.sock.getsockname()[1])
-
-    @property
     def peer(self) -> str:
         return f"{self.remote[0]}:{self.remote[1]}" if self.remote else "(no peer yet)"
 
