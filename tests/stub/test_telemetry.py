@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import socket
 import struct
 
 import numpy as np
@@ -190,3 +191,22 @@ async def test_rates_are_simulated_time_rates(base_port: int) -> None:
         )
         assert stream_period(gcs, "ATTITUDE", since) == pytest.approx(0.01, rel=0.25)
         gcs.close()
+
+
+async def test_first_sender_is_latched_as_the_partner(stub_and_gcs: tuple[Stub, Gcs]) -> None:
+    """Like PX4 SITL, a vehicle sends to the first ground station it heard; a second
+    sender on its port is read, but the telemetry keeps going to the first."""
+    stub, gcs = stub_and_gcs
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as intruder:
+        intruder.bind(("127.0.0.1", 0))
+        intruder.setblocking(False)
+        mav = mavlink.MAVLink(None, srcSystem=250, srcComponent=190)
+        before = stub.truth()["datagrams"]["in"]
+        hb = mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)
+        intruder.sendto(hb.pack(mav), ("127.0.0.1", stub.local_ports[0]))
+        await until(lambda: stub.truth()["datagrams"]["in"] > before)
+        since = gcs.mark()
+        await gcs.wait_type("HEARTBEAT", since=since)
+        await gcs.wait_type("HEARTBEAT", since=gcs.mark())  # the partner is still served
+        with pytest.raises(BlockingIOError):
+            intruder.recvfrom(65535)
