@@ -13,7 +13,7 @@ import contextlib
 import numpy as np
 
 from swarm_ctl import commands as cmd
-from swarm_ctl import px4_params
+from swarm_ctl import px4, px4_params
 from swarm_ctl.swarm import Swarm
 
 POLL = 0.05  # vehicle seconds between looks at the telemetry
@@ -56,6 +56,13 @@ async def connect(swarm: Swarm, i: int, timeout: float) -> None:
 
     await _until(swarm, settled, timeout)
     if fleet.sysid[i] == sysid:
+        if fleet.autopilot[i] != px4.MAV_AUTOPILOT_PX4:
+            raise BringUpError(
+                vid,
+                f"link {link}: system {sysid} is not PX4 (HEARTBEAT autopilot "
+                f"{int(fleet.autopilot[i])}, PX4 is {px4.MAV_AUTOPILOT_PX4}); "
+                "swarm-ctl speaks PX4's modes only",
+            )
         return
     if fleet.foreign[i]:
         seen = ", ".join(str(s) for s in sorted(fleet.foreign[i]))

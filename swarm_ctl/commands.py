@@ -9,6 +9,7 @@ usually in a STATUSTEXT sent just before the ACK. Retries resend with an increme
 from __future__ import annotations
 
 import asyncio
+from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -16,7 +17,7 @@ from swarm_ctl import px4
 from swarm_ctl.clock import VehicleClock
 from swarm_ctl.fleet import FleetState
 from swarm_ctl.mailbox import Mailbox
-from swarm_ctl.mavconn import MavConnection
+from swarm_ctl.mavconn import GCS_COMPONENT_ID, GCS_SYSTEM_ID, MavConnection
 
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_DO_SET_MODE = 176
@@ -53,6 +54,18 @@ class CommandError(Exception):
 def ack_mailbox() -> Mailbox:
     """COMMAND_ACKs routed by (vehicle row, command)."""
     return Mailbox(lambda msg: msg.command)
+
+
+def ack_is_ours(ack: Any) -> bool:
+    """A COMMAND_ACK addressed to this ground station (or to 0, anyone).
+
+    PX4 addresses each ACK to the sender of the command. Another ground station on the
+    same link gets the ACKs of its own commands; taking one of those as ours would
+    confirm a command the vehicle never had from us."""
+    return ack.target_system in (0, GCS_SYSTEM_ID) and ack.target_component in (
+        0,
+        GCS_COMPONENT_ID,
+    )
 
 
 async def command_long(

@@ -76,6 +76,7 @@ class FleetState:
     sysid: IntArray = field(init=False)
     heard: FloatArray = field(init=False)  # local monotonic time of the last message
     boot_s: FloatArray = field(init=False)  # vehicle time (time_boot_ms) of the last stamp
+    autopilot: IntArray = field(init=False)  # MAV_AUTOPILOT of the flight controller
     custom_mode: IntArray = field(init=False)
     armed: BoolArray = field(init=False)
     system_status: IntArray = field(init=False)
@@ -108,6 +109,7 @@ class FleetState:
         self.sysid = np.zeros(n, np.int64)
         self.heard = np.full(n, -math.inf)
         self.boot_s = _nan(n)
+        self.autopilot = np.full(n, -1, np.int64)
         self.custom_mode = np.zeros(n, np.int64)
         self.armed = np.zeros(n, bool)
         self.system_status = np.zeros(n, np.int64)
@@ -160,9 +162,10 @@ class FleetState:
         self.last_seq[i] = seq
 
     def _heartbeat(self, i: int, msg: Any, now: float) -> None:
-        if msg.type == 6:  # MAV_TYPE_GCS: another ground station on the link
+        if msg.type == px4.MAV_TYPE_GCS:  # another ground station on the link
             return
         self.sysid[i] = msg.get_srcSystem()
+        self.autopilot[i] = msg.autopilot
         self.custom_mode[i] = msg.custom_mode
         self.armed[i] = bool(msg.base_mode & px4.MAV_MODE_FLAG_SAFETY_ARMED)
         self.system_status[i] = msg.system_status

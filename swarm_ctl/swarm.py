@@ -23,7 +23,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.clock import VehicleClock
-from swarm_ctl.commands import ack_mailbox
+from swarm_ctl.commands import ack_is_ours, ack_mailbox
 from swarm_ctl.fleet import BoolArray, FleetState, FloatArray
 from swarm_ctl.links import Link
 from swarm_ctl.mavconn import MavConnection
@@ -98,7 +98,8 @@ class Swarm:
             return
         mtype = msg.get_type()
         if mtype == "COMMAND_ACK":
-            self.acks.deliver(index, msg)
+            if ack_is_ours(msg):  # PX4 addresses an ACK to the command's sender
+                self.acks.deliver(index, msg)
         elif mtype == "PARAM_VALUE":
             self.params.deliver(index, msg)
 
