@@ -31,6 +31,7 @@ FRAME_LOCAL_NED = 1
 FRAME_BODY_NED = 8
 
 Vec3 = tuple[float, float, float]
+NAN3: Vec3 = (NAN, NAN, NAN)
 
 
 class Setpoint(NamedTuple):
@@ -61,14 +62,14 @@ def _pick(mask: int, bits: tuple[int, int, int], values: Vec3) -> Vec3:
     )
 
 
-def _rotate(yaw: float, v: Vec3) -> Vec3:
-    """Body (forward/right/down, heading ``yaw``) to NED; NaN components stay NaN."""
+def _body_to_ned(mask: int, bits: int, yaw: float, v: Vec3) -> Vec3:
+    """A BODY_NED vector in NED, as mavlink_receiver.cpp does it: the whole vector is
+    ignored if any one of its ignore ``bits`` is set (no per-axis control in the body
+    frame), else rotated by the attitude (heading ``yaw``: the point mass flies level)."""
+    if mask & bits:
+        return NAN3
     c, s = math.cos(yaw), math.sin(yaw)
-    fx = 0.0 if math.isnan(v[0]) else v[0]
-    fy = 0.0 if math.isnan(v[1]) else v[1]
-    if math.isnan(v[0]) and math.isnan(v[1]):
-        return (NAN, NAN, v[2])
-    return (c * fx - s * fy, s * fx + c * fy, v[2])
+    return (c * v[0] - s * v[1], s * v[0] + c * v[1], v[2])
 
 
 def _any(v: Vec3) -> bool:
@@ -88,9 +89,9 @@ def parse(msg: Any, sysid: int, compid: int, yaw_now: float) -> Setpoint | Dropp
     vel = _pick(mask, _VEL_BITS, (msg.vx, msg.vy, msg.vz))
     acc = _pick(mask, _ACC_BITS, (msg.afx, msg.afy, msg.afz))
     if frame == FRAME_BODY_NED:
-        pos = (NAN, NAN, NAN)
-        vel = _rotate(yaw_now, vel)
-        acc = _rotate(yaw_now, acc)
+        pos = NAN3
+        vel = _body_to_ned(mask, IGNORE_VEL, yaw_now, (msg.vx, msg.vy, msg.vz))
+        acc = _body_to_ned(mask, IGNORE_ACC, yaw_now, (msg.afx, msg.afy, msg.afz))
     if _any(acc) and mask & FORCE:
         return Dropped("force setpoints not supported")
     if not (_any(pos) or _any(vel) or _any(acc)):

@@ -85,6 +85,18 @@ def test_body_ned_rotates_velocity_and_ignores_position() -> None:
     assert isinstance(only_pos, sp.Dropped)
 
 
+def test_body_ned_has_no_per_axis_control() -> None:
+    """mavlink_receiver.cpp: in BODY_NED one ignore bit drops its whole vector."""
+    vz_ignored = sp.IGNORE_POS | sp.IGNORE_VZ | sp.IGNORE_ACC | sp.IGNORE_YAW | sp.IGNORE_YAW_RATE
+    assert isinstance(parse(msg(vz_ignored, frame=8, vx=1.0, vy=1.0)), sp.Dropped)
+    # the same bits in LOCAL_NED leave vx and vy controlled
+    local = parse(msg(vz_ignored, frame=1, vx=1.0, vy=1.0))
+    assert isinstance(local, sp.Setpoint) and local.vel[:2] == (1.0, 1.0)
+    accel = parse(msg(sp.IGNORE_POS | sp.IGNORE_VEL, frame=8, afx=2.0), yaw=math.pi / 2)
+    assert isinstance(accel, sp.Setpoint) and all(math.isnan(c) for c in accel.vel)
+    assert accel.acc == pytest.approx((0.0, 2.0, 0.0), abs=1e-9)
+
+
 async def offboard_in_air(stub: Stub, gcs: Gcs) -> None:
     await take_off(stub, gcs)
     gcs.setpoint(VEL_MASK)
