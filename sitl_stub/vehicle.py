@@ -30,6 +30,8 @@ NAN3: Vec3 = (NAN, NAN, NAN)
 MAV_TYPE_GCS = 6
 RESULT_ACCEPTED = 0
 RESULT_TEMPORARILY_REJECTED = 1
+#: MAV_CMD_REQUEST_PROTOCOL_VERSION, MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES
+BROADCAST_COMMANDS = frozenset({519, 520})
 RESULT_DENIED = 2
 RESULT_UNSUPPORTED = 3
 RESULT_FAILED = 4
@@ -488,9 +490,13 @@ class Vehicle:
             self._guide()
 
     def _target_ok(self, msg: Any) -> bool:
-        return msg.target_system in (0, self.cfg.sysid) and msg.target_component in (
-            0,
-            self.cfg.compid,
+        """mavlink_receiver.cpp evaluate_target_ok: a command must name this system
+        (component: ours or 0 = all); only the two capability requests may be broadcast
+        (target_system 0, any component)."""
+        if msg.command in BROADCAST_COMMANDS:
+            return bool(msg.target_system in (0, self.cfg.sysid))
+        return bool(
+            msg.target_system == self.cfg.sysid and msg.target_component in (0, self.cfg.compid)
         )
 
     def _on_command(self, msg: Any, src: tuple[int, int], now: float) -> list[Action]:

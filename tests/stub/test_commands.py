@@ -108,12 +108,16 @@ async def test_offboard_switch_in_air_needs_signal(stub_and_gcs: tuple[Stub, Gcs
 
 
 async def test_unknown_command_and_wrong_target(stub_and_gcs: tuple[Stub, Gcs]) -> None:
-    _, gcs = stub_and_gcs
+    stub, gcs = stub_and_gcs
     ack = await gcs.command(31000)
     assert ack.result == UNSUPPORTED
     assert (ack.target_system, ack.target_component) == (255, 190)  # addressed to the sender
     assert (await gcs.command(ARM, 1, target=(7, 1))).result == FAILED
     assert (await gcs.command(ARM, 1, target=(1, 42))).result == FAILED
+    # evaluate_target_ok: a broadcast (system 0) is only good for the capability requests
+    assert (await gcs.command(ARM, 1, target=(0, 0))).result == FAILED
+    assert not stub.vehicles[0].armed
+    assert (await gcs.command(520, 1, target=(0, 7))).result != FAILED
 
 
 async def test_unsupported_mode_rejected(stub_and_gcs: tuple[Stub, Gcs]) -> None:
