@@ -98,8 +98,8 @@ async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutc
     sigs = _install_signals(stop)
     ids = mission.vehicle_ids()
     # Load (on a machine's first run: compile, ~15 s) the control kernels before any
-    # link or stub exists: done later, the compile would starve the receive threads
-    # and leave a backlog of telemetry behind it (see Controller.warm_up).
+    # link or stub exists: done later, the compile would hold the interpreter while
+    # the vehicles' telemetry piles up unread (see Controller.warm_up).
     await asyncio.to_thread(Controller(mission.control_params()).warm_up)
     view = TerminalView() if opts.live else None
     stub: EmbeddedStub | None = None

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import asyncio
 import json
 import os
 import signal
@@ -226,10 +225,6 @@ def test_ctrl_c_mid_flight_lands_everyone_and_keeps_the_log(tmp_path: Path) -> N
         lands += msg.command == 21
     assert lands >= 5
     assert json.loads((log / "metrics.json").read_text())["ok"] is False
-
-
-if __name__ == "__main__":  # pragma: no cover
-    asyncio.run(test_follower_killed_mid_flight(Path("/tmp/x")))
 
 
 async def test_a_controller_stall_is_not_mistaken_for_silent_vehicles(
