@@ -65,8 +65,9 @@ def _pick(mask: int, bits: tuple[int, int, int], values: Vec3) -> Vec3:
 def _body_to_ned(mask: int, bits: int, yaw: float, v: Vec3) -> Vec3:
     """A BODY_NED vector in NED, as mavlink_receiver.cpp does it: the whole vector is
     ignored if any one of its ignore ``bits`` is set (no per-axis control in the body
-    frame), else rotated by the attitude (heading ``yaw``: the point mass flies level)."""
-    if mask & bits:
+    frame) or any component is not finite (not controlled, as in LOCAL_NED), else rotated
+    by the attitude (heading ``yaw``: the point mass flies level)."""
+    if mask & bits or not all(math.isfinite(x) for x in v):
         return NAN3
     c, s = math.cos(yaw), math.sin(yaw)
     return (c * v[0] - s * v[1], s * v[0] + c * v[1], v[2])
@@ -85,13 +86,16 @@ def parse(msg: Any, sysid: int, compid: int, yaw_now: float) -> Setpoint | Dropp
     if frame not in (FRAME_LOCAL_NED, FRAME_BODY_NED):
         return Dropped(f"unsupported frame {frame}")
     mask = msg.type_mask
-    pos = _pick(mask, _POS_BITS, (msg.x, msg.y, msg.z))
-    vel = _pick(mask, _VEL_BITS, (msg.vx, msg.vy, msg.vz))
-    acc = _pick(mask, _ACC_BITS, (msg.afx, msg.afy, msg.afz))
-    if frame == FRAME_BODY_NED:
+    vel_in: Vec3 = (msg.vx, msg.vy, msg.vz)
+    acc_in: Vec3 = (msg.afx, msg.afy, msg.afz)
+    if frame == FRAME_LOCAL_NED:
+        pos = _pick(mask, _POS_BITS, (msg.x, msg.y, msg.z))
+        vel = _pick(mask, _VEL_BITS, vel_in)
+        acc = _pick(mask, _ACC_BITS, acc_in)
+    else:
         pos = NAN3
-        vel = _body_to_ned(mask, IGNORE_VEL, yaw_now, (msg.vx, msg.vy, msg.vz))
-        acc = _body_to_ned(mask, IGNORE_ACC, yaw_now, (msg.afx, msg.afy, msg.afz))
+        vel = _body_to_ned(mask, IGNORE_VEL, yaw_now, vel_in)
+        acc = _body_to_ned(mask, IGNORE_ACC, yaw_now, acc_in)
     if _any(acc) and mask & FORCE:
         return Dropped("force setpoints not supported")
     if not (_any(pos) or _any(vel) or _any(acc)):

@@ -22,9 +22,7 @@ from . import params as P
 from . import setpoints
 from .dynamics import GROUND_EPS, NAN, Guidance
 from .modes import Main, Mode, from_custom
-
-Vec3 = tuple[float, float, float]
-NAN3: Vec3 = (NAN, NAN, NAN)
+from .setpoints import NAN3, Vec3
 
 # MAVLink constants used here (values from the common dialect).
 MAV_TYPE_GCS = 6

@@ -97,6 +97,19 @@ def test_body_ned_has_no_per_axis_control() -> None:
     assert accel.acc == pytest.approx((0.0, 2.0, 0.0), abs=1e-9)
 
 
+@pytest.mark.parametrize("bad", [float("inf"), float("-inf"), float("nan")])
+def test_body_ned_non_finite_component_drops_its_vector(bad: float) -> None:
+    """A non-finite BODY_NED component leaves its vector not controlled, as in LOCAL_NED."""
+    s = parse(msg(sp.IGNORE_POS | sp.IGNORE_YAW, frame=8, vx=bad, vy=1.0, afx=1.0))
+    assert isinstance(s, sp.Setpoint) and all(math.isnan(c) for c in s.vel)
+    assert s.acc == pytest.approx((1.0, 0.0, 0.0))
+    acc_bad = parse(msg(sp.IGNORE_POS | sp.IGNORE_YAW, frame=8, vx=1.0, afz=bad))
+    assert isinstance(acc_bad, sp.Setpoint) and all(math.isnan(c) for c in acc_bad.acc)
+    assert acc_bad.vel == pytest.approx((1.0, 0.0, 0.0))
+    vel_only = sp.IGNORE_POS | sp.IGNORE_ACC | sp.IGNORE_YAW | sp.IGNORE_YAW_RATE
+    assert isinstance(parse(msg(vel_only, frame=8, vx=bad, vy=1.0)), sp.Dropped)
+
+
 async def offboard_in_air(stub: Stub, gcs: Gcs) -> None:
     await take_off(stub, gcs)
     gcs.setpoint(VEL_MASK)
