@@ -71,10 +71,22 @@ class Assignment(NamedTuple):
 
 
 @kernel
+def predecessor_of(node: int, leader_node: int) -> int:
+    """The neighbour of ``node`` one step closer to the leader along the line,
+    ``node − sign(node − L)`` (the leader's own node is its own predecessor)."""
+    if node > leader_node:
+        return node - 1
+    if node < leader_node:
+        return node + 1
+    return node
+
+
+@kernel
 def predecessor(node: IntArray, leader_node: int) -> IntArray:
-    """The neighbour one step closer to the leader along the line (the leader's own
-    node is its own predecessor)."""
-    result: IntArray = node - np.sign(node - leader_node)
+    """:func:`predecessor_of` for every node in ``node``."""
+    result = np.empty_like(node)
+    for m in range(node.shape[0]):
+        result[m] = predecessor_of(node[m], leader_node)
     return result
 
 
@@ -87,17 +99,12 @@ def assign(
     n_nodes: int,
     leader_node: int,
     params: ControlParams,
-    *,
-    pred_table: IntArray | None = None,
 ) -> Assignment:
     """Classify every robot into Algorithm 1's branches and pick its goal node.
 
     ``zl`` is p_l (where node ``leader_node`` sits), ``direction`` the unit vector
-    n_ld along the line; dropped robots (``~active``) take no part. ``pred_table``
-    (:func:`predecessor` of every node) may be passed in by a caller that keeps it.
+    n_ld along the line; dropped robots (``~active``) take no part.
     """
-    if pred_table is None:
-        pred_table = predecessor(np.arange(n_nodes), leader_node)
     n = z.shape[0]
     node_of = np.empty(n, dtype=np.int64)
     branch = np.empty(n, dtype=np.int8)
@@ -111,7 +118,6 @@ def assign(
         complex(direction),
         leader_node,
         params.spacing,
-        pred_table,
         node_of,
         branch,
         goal,
@@ -129,7 +135,6 @@ def assign_kernel(
     direction: complex,
     leader_node: int,
     spacing: float,
-    pred_table: IntArray,
     node_of: IntArray,
     branch: BranchArray,
     goal: IntArray,
@@ -172,7 +177,7 @@ def assign_kernel(
         elif i == leader:
             branch[i], goal[i] = LEADER, leader_node
         elif k >= 0 and owner[k] == i:
-            pred = pred_table[k]  # the neighbour one step closer to the leader
+            pred = predecessor_of(k, leader_node)  # one step closer to the leader
             if occupied[pred]:
                 branch[i], goal[i] = HOLD, k
             else:

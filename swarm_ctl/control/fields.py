@@ -35,7 +35,6 @@ from swarm_ctl.control.params import ControlParams, FloatArray
 from swarm_ctl.control.plane import ComplexArray, point
 
 BoolArray = NDArray[np.bool_]
-IntArray = NDArray[np.int64]
 
 #: Up to this many vehicles the repulsion checks every pair (N²/2 distance checks,
 #: ~8,000 at 128); above, a uniform grid of r_r cells finds the pairs, so the cost
@@ -66,8 +65,8 @@ def repulsion(
     ``receivers`` (all if None) get a force — eq. 21: not the leader, not dropped.
     ``params.repulsion_damping`` = "radial" damps only the closing component of the
     relative velocity (see :class:`~swarm_ctl.control.params.ControlParams`).
-    Returns None when no pair is within r_r (the common case in formation: the
-    caller then skips the term). Positions must be finite.
+    Returns None when no pair is within r_r (the common case in formation).
+    Positions must be finite.
     """
     z = np.ascontiguousarray(z, dtype=np.complex128)
     v = np.ascontiguousarray(v, dtype=np.complex128)

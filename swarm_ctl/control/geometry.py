@@ -101,9 +101,8 @@ class ObstacleSet:
     def __init__(self, obstacles: tuple[Obstacle, ...]) -> None:
         circles = [o for o in obstacles if isinstance(o, Circle)]
         lines = [o for o in obstacles if isinstance(o, Polyline)]
-        self.count = len(circles) + len(lines)
         self.centers = np.array([point(c.center) for c in circles], dtype=np.complex128)
-        self.radii = np.array([c.radius for c in circles], dtype=np.float64).reshape(-1)
+        self.radii = np.array([c.radius for c in circles], dtype=np.float64)
         n_seg = max((len(p.points) - 1 for p in lines), default=0)
         a = np.zeros((len(lines), n_seg), dtype=np.complex128)
         b = np.zeros((len(lines), n_seg), dtype=np.complex128)
@@ -130,9 +129,9 @@ class ObstacleSet:
         return dist, offset / np.maximum(length, 1e-12)
 
     def clearance_raw(self, z: ComplexArray) -> tuple[FloatArray, ComplexArray, FloatArray]:
-        """(d_i^o, p_i − p_o, ‖p_i − p_o‖), leaving the normalisation to the caller so a
-        step with every robot out of range never pays for it. For a circle the offset
-        is taken from the centre (the normal is the same) and d = ‖offset‖ − radius."""
+        """(d_i^o, p_i − p_o, ‖p_i − p_o‖) for every robot and obstacle, leaving the
+        normalisation to the caller (:meth:`clearance`). For a circle the offset is
+        taken from the centre (the normal is the same) and d = ‖offset‖ − radius."""
         z = np.ascontiguousarray(z, dtype=np.complex128)
         return clearance_kernel(z, self.centers, self.radii, self.seg_a, self.seg_ab, self.inv_ab)
 

@@ -44,7 +44,6 @@ from swarm_ctl.control.assignment import (
     BranchArray,
     assign_kernel,
     node_attraction_kernel,
-    predecessor,
 )
 from swarm_ctl.control.fields import (
     _approach_error,
@@ -302,13 +301,12 @@ def law_kernel(
     rows = np.zeros((ROW_NODES + 1, n), dtype=np.complex128)
     nodes = rows[ROW_NODES, :n_nodes]
     nodes[:] = node_positions(zl, direction * p[P.P_SPACING], n_nodes, lead_node)
-    pred_table = predecessor(np.arange(n_nodes), lead_node)
     node_of = np.empty(n, dtype=np.int64)
     branch = np.empty(n, dtype=np.int8)
     goal = np.empty(n, dtype=np.int64)
     occupied = np.empty(n_nodes, dtype=np.bool_)
     error = assign_kernel(
-        z, active, leader, zl, direction, lead_node, p[P.P_SPACING], pred_table,
+        z, active, leader, zl, direction, lead_node, p[P.P_SPACING],
         node_of, branch, goal, occupied,
     )  # fmt: skip
     node_attraction_kernel(

@@ -117,12 +117,11 @@ class ControlParams:
     P_KD_OBS,
     P_K_ROT,
     P_OBS_RANGE,
-    P_MAX_SPEED,
     P_MAX_ACCEL,
     P_RADIAL,
     P_CENTRED,
     P_SIZE,
-) = range(29)
+) = range(28)
 
 
 def pack(params: ControlParams) -> FloatArray:
@@ -157,7 +156,6 @@ def pack(params: ControlParams) -> FloatArray:
         P_KD_OBS: p.k_damp_obs,
         P_K_ROT: p.k_rotation,
         P_OBS_RANGE: p.obstacle_range,
-        P_MAX_SPEED: p.max_speed,
         P_MAX_ACCEL: p.max_accel,
         P_RADIAL: 1.0 if p.repulsion_damping == "radial" else 0.0,
         P_CENTRED: 1.0 if p.shape == "centred" else 0.0,

@@ -60,6 +60,7 @@ def test_grid_neighbours_match_all_pairs(seed: int) -> None:
     swarms, tight clusters, points on cell borders, coincident robots, far outliers."""
     rng = np.random.default_rng(seed)
     n = 120
+    assert n <= F.DENSE_MAX  # repulsion_kernel must take its all-pairs path
     pos = rng.uniform(-400, 300, (n, 2))
     pos[:20] = rng.normal(50, 20, (20, 2))  # a tight cluster
     pos[20:30] = 59.5 * rng.integers(-3, 3, (10, 2))  # exactly on cell corners
