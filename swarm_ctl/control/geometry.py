@@ -37,11 +37,15 @@ SHAPES = ("row", "centred")
 
 def leader_node_index(shape: str, n_nodes: int) -> int:
     """Index of the leader's own node in line order (0 for row, ⌊n/2⌋ for centred)."""
-    if shape == "row":
-        return 0
-    if shape == "centred":
-        return n_nodes // 2
-    raise ValueError(f"unknown formation shape {shape!r}; expected one of {SHAPES}")
+    if shape not in SHAPES:
+        raise ValueError(f"unknown formation shape {shape!r}; expected one of {SHAPES}")
+    return leader_node(shape == "centred", n_nodes)
+
+
+@kernel
+def leader_node(centred: bool, n_nodes: int) -> int:
+    """:func:`leader_node_index` given whether the formation is centred (eq. 4–6)."""
+    return n_nodes // 2 if centred else 0
 
 
 def formation_heading(zl: complex, params: ControlParams) -> complex:
@@ -71,7 +75,16 @@ def heading(zl: complex, zt: complex, a: complex, r: float) -> complex:
 
 def formation_direction(zl: complex, params: ControlParams) -> complex:
     """Unit vector n_ld along the node line: the heading turned by δ_d (eq. 2–4)."""
-    return formation_heading(zl, params) * cmath.exp(1j * params.angle)
+    a = cmath.exp(1j * params.approach_angle)
+    turn = cmath.exp(1j * params.angle)
+    return line_direction(complex(zl), point(params.target), a, params.reach_radius, turn)
+
+
+@kernel
+def line_direction(zl: complex, zt: complex, a: complex, r: float, turn: complex) -> complex:
+    """:func:`formation_direction` with the :func:`heading` inputs and the turn
+    (cos δ_d, sin δ_d) given."""
+    return heading(zl, zt, a, r) * turn
 
 
 def formation_nodes(

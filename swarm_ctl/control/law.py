@@ -52,7 +52,13 @@ from swarm_ctl.control.fields import (
     obstacle_kernel,
     repulsion_kernel,
 )
-from swarm_ctl.control.geometry import ObstacleSet, heading, leader_node_index, node_positions
+from swarm_ctl.control.geometry import (
+    ObstacleSet,
+    leader_node,
+    leader_node_index,
+    line_direction,
+    node_positions,
+)
 from swarm_ctl.control.jit import kernel
 from swarm_ctl.control.leader import LeaderChanged, LeaderMemory, update_leader
 from swarm_ctl.control.params import ControlParams, FloatArray, pack
@@ -292,12 +298,12 @@ def law_kernel(
     n_nodes = 0
     for i in range(n):
         n_nodes += active[i]
-    lead_node = n_nodes // 2 if p[P.P_CENTRED] > 0.5 else 0  # eq. 4–6
+    lead_node = leader_node(p[P.P_CENTRED] > 0.5, n_nodes)  # eq. 4–6
     zl, vl = z[leader], v[leader]
     zt = complex(p[P.P_TARGET_X], p[P.P_TARGET_Y])
     a = complex(p[P.P_APPROACH_X], p[P.P_APPROACH_Y])
     turn = complex(p[P.P_TURN_X], p[P.P_TURN_Y])
-    direction = heading(zl, zt, a, p[P.P_REACH]) * turn  # n_ld (eq. 2–4)
+    direction = line_direction(zl, zt, a, p[P.P_REACH], turn)  # n_ld (eq. 2–4)
     rows = np.zeros((ROW_NODES + 1, n), dtype=np.complex128)
     nodes = rows[ROW_NODES, :n_nodes]
     nodes[:] = node_positions(zl, direction * p[P.P_SPACING], n_nodes, lead_node)
