@@ -134,6 +134,7 @@ class Failsafe:
     cause: str
     since: float
     action: Mode | str  # a Mode to switch to, or "disarm"
+    delay: float  # hold before acting: COM_FAIL_ACT_T, or 0.0 (mode fallback, no second hold)
     acted: bool = False
     sticky: bool = False  # cleared only by a mode change or disarm once acted
 
@@ -703,10 +704,9 @@ class Vehicle:
         gcs_lost = gcs_act > 0 and self.in_air and not self.gcs_connected(now)
         if gcs_lost and (self.failsafe is None or self.failsafe.cause != "gcs"):
             action: Mode | str = {1: Mode.LOITER, 2: Mode.RTL, 3: Mode.LAND}.get(gcs_act, "disarm")
-            if self.failsafe is None or _severity(action) > _severity(self.failsafe.action):
-                self._start_failsafe(now, "gcs", action, out, sticky=True)
+            self._start_failsafe(now, "gcs", action, out, sticky=True)
         fs = self.failsafe
-        if fs is not None and not fs.acted and now - fs.since >= self.params["COM_FAIL_ACT_T"]:
+        if fs is not None and not fs.acted and now - fs.since >= fs.delay:
             fs.acted = True
             if fs.action == "disarm":
                 self.disarm(now, f"failsafe {fs.cause}")
@@ -729,25 +729,27 @@ class Vehicle:
         sticky: bool = False,
         delayed: bool = True,
     ) -> None:
-        """Enter a failsafe.
+        """Enter a failsafe, replacing an active one only if ``action`` is more severe.
 
         ``delayed`` (PX4's UserTakeoverAllowed::Auto: GCS loss, battery): Hold now and
         the action after COM_FAIL_ACT_T, so a pilot can take over first; at once if a
         failsafe had already acted, as PX4 does not hold twice. Not ``delayed`` (a mode
         fallback: offboard loss): the action in this very step."""
-        acted_before = self.failsafe is not None and self.failsafe.acted
-        self.failsafe = Failsafe(cause, now, action, sticky=sticky)
-        if acted_before or not delayed:
-            self.failsafe.since = now - self.params["COM_FAIL_ACT_T"]
+        old = self.failsafe
+        if old is not None and _severity(action) <= _severity(old.action):
+            return
+        hold = delayed and not (old is not None and old.acted)
+        delay = self.params["COM_FAIL_ACT_T"] if hold else 0.0
+        self.failsafe = Failsafe(cause, now, action, delay, sticky=sticky)
         text = {
             "offboard": "No offboard signal",
             "gcs": "No connection to the GCS",
             "battery": "Battery level",
         }[cause]
-        holding = ", holding" if delayed and not acted_before else ""
+        holding = ", holding" if hold else ""
         out.append(self._text(SEV_CRITICAL, f"Failsafe: {text}{holding}"))
         self._log(now, f"failsafe {cause}")
-        if delayed and not acted_before:
+        if hold:
             self._set_mode(Mode.LOITER if self.in_air else self.mode, now, intent=False)
 
     def _clear_failsafe(self, now: float) -> None:
@@ -791,8 +793,6 @@ class Vehicle:
         if not self.in_air or act == 0 or level < BAT_CRITICAL:
             return
         target = Mode.LAND if act == 2 or level >= BAT_EMERGENCY else Mode.RTL
-        if self.failsafe is not None and _severity(self.failsafe.action) >= _severity(target):
-            return
         self._start_failsafe(now, "battery", target, out, sticky=True)
 
     def fail_battery(self, now: float) -> None:
