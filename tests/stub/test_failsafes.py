@@ -52,13 +52,12 @@ async def test_offboard_loss_lands_at_once(base_port: int) -> None:
         gcs.start_heartbeats()
         await start_offboard(stub, gcs)
         t_last = stub.vehicles[0].last_setpoint
-        since = gcs.mark()
         await gcs.heartbeat_from_vehicle(lambda m: mode_of(m) == Mode.LAND, timeout=5)
         log = stub.vehicles[0].log
         land_at = next(e.t for e in log if e.event == Mode.LAND.label and e.t > t_last)
         assert 1.0 <= land_at - t_last <= 1.2  # COM_OF_LOSS_T = 1 s, then Land
-        modes = {mode_of(m) for m in gcs.messages[since:] if m.get_type() == "HEARTBEAT"}
-        assert Mode.LOITER not in modes
+        # no Hold, however short (1 Hz heartbeats could miss one): the mode log has it all
+        assert not any(e.event == Mode.LOITER.label and t_last <= e.t <= land_at for e in log)
         await until(lambda: not stub.vehicles[0].armed, timeout=10)
         gcs.close()
 

@@ -201,6 +201,7 @@ async def test_first_sender_is_latched_as_the_partner(stub_and_gcs: tuple[Stub, 
         intruder.bind(("127.0.0.1", 0))
         intruder.setblocking(False)
         mav = mavlink.MAVLink(None, srcSystem=250, srcComponent=190)
+        gcs.stop_heartbeats()  # so the count below can only grow by the intruder's datagram
         before = stub.truth()["datagrams"]["in"]
         hb = mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)
         intruder.sendto(hb.pack(mav), ("127.0.0.1", stub.local_ports[0]))
