@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .geo import PX4_DEFAULT_HOME, MissionFrame
+from .geo import MissionFrame
 from .mission_file import Circle, Obstacle, Polyline
 
 BRUTE_FORCE_MAX = 256
@@ -71,18 +71,13 @@ class CollisionMonitor:
     def __init__(
         self,
         sysids: list[int],
-        starts_xy: np.ndarray,
         safety_radius: float,
         obstacles: tuple[Obstacle, ...],
-        frame: MissionFrame | None = None,
+        frame: MissionFrame,
     ) -> None:
-        """``frame`` places the local frames; by default vehicles booted at ``starts_xy``
-        (mission east/north) around PX4's default home."""
+        """``frame`` places each vehicle's local frame in the mission frame."""
         self.sysids = sysids
-        self.starts_xy = starts_xy
-        self.frame = (
-            frame if frame is not None else MissionFrame.from_starts(PX4_DEFAULT_HOME, starts_xy)
-        )
+        self.frame = frame
         self.radius = safety_radius
         self.obstacles = obstacles
         self.active: dict[tuple[str, int, int], Contact] = {}

@@ -46,9 +46,8 @@ km of east–west offset at 47° N) plus c²-order terms, not an offset. Ground 
 compares vehicles (collisions, the report's mission-frame positions) therefore goes
 through geodetic coordinates: :class:`MissionFrame` reprojects each vehicle's local
 position around its origin and projects the result around the mission home, vectorised
-over the fleet with the same PX4 formulas (:func:`project_array`,
-:func:`reproject_array`). The offset-only shortcut (start + local) misplaces a vehicle
-booted 5 km east that flew 5 km north by 4.3 m.
+over the fleet with the same PX4 formulas. The offset-only shortcut (start + local)
+misplaces a vehicle booted 5 km east that flew 5 km north by 4.3 m.
 
 Conventions: mission frame x = east, y = north (metres from the mission home);
 MAVLink local frame NED (x = north, y = east, z = down).
@@ -107,25 +106,6 @@ def reproject(lat0: float, lon0: float, north: float, east: float) -> tuple[floa
         y_rad * sin_c, c * ref_cos * cos_c - x_rad * ref_sin * sin_c
     )
     return math.degrees(lat_rad), math.degrees(lon_rad)
-
-
-def project_array(
-    lat0: float | FloatArray, lon0: float | FloatArray, lat: FloatArray, lon: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """:func:`project` for arrays (broadcasting, one reference per element if given so)."""
-    ref = np.radians(lat0)
-    return _project_rad(
-        np.sin(ref), np.cos(ref), np.radians(lon0), np.radians(lat), np.radians(lon)
-    )
-
-
-def reproject_array(
-    lat0: float | FloatArray, lon0: float | FloatArray, north: FloatArray, east: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """:func:`reproject` for arrays (broadcasting, one reference per element if given so)."""
-    ref = np.radians(lat0)
-    lat, lon = _reproject_rad(np.sin(ref), np.cos(ref), np.radians(lon0), north, east)
-    return np.degrees(lat), np.degrees(lon)
 
 
 def _project_rad(
@@ -198,7 +178,6 @@ class MissionFrame:
     """
 
     def __init__(self, home: GeoPoint, origins: Sequence[GeoPoint]) -> None:
-        self.home = home
         self.origins = tuple(origins)
         lat = np.radians([o.lat for o in origins])
         self._origin = (np.sin(lat), np.cos(lat), np.radians([o.lon for o in origins]))

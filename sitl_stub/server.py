@@ -179,7 +179,6 @@ class Stub:
         mission = config.mission
         self.collisions = CollisionMonitor(
             [s.sysid for s in starts],
-            np.array([[s.x, s.y] for s in starts], dtype=float).reshape(-1, 2),
             mission.safety_radius if mission else 1.0,
             mission.obstacles if mission else (),
             MissionFrame(home, self.origins),  # each local frame around its own origin

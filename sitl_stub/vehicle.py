@@ -28,8 +28,6 @@ from .setpoints import NAN3, Vec3
 MAV_TYPE_GCS = 6
 RESULT_ACCEPTED = 0
 RESULT_TEMPORARILY_REJECTED = 1
-#: MAV_CMD_REQUEST_PROTOCOL_VERSION, MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES
-BROADCAST_COMMANDS = frozenset({519, 520})
 RESULT_DENIED = 2
 RESULT_UNSUPPORTED = 3
 RESULT_FAILED = 4
@@ -37,6 +35,8 @@ SEV_CRITICAL = 2
 SEV_WARNING = 4
 SEV_INFO = 6
 FORCE_MAGIC = 21196
+#: MAV_CMD_REQUEST_PROTOCOL_VERSION, MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES
+BROADCAST_COMMANDS = frozenset({519, 520})
 
 CMD_NAV_RTL = 20
 CMD_NAV_LAND = 21
@@ -493,10 +493,8 @@ class Vehicle:
         (component: ours or 0 = all); only the two capability requests may be broadcast
         (target_system 0, any component)."""
         if msg.command in BROADCAST_COMMANDS:
-            return bool(msg.target_system in (0, self.cfg.sysid))
-        return bool(
-            msg.target_system == self.cfg.sysid and msg.target_component in (0, self.cfg.compid)
-        )
+            return msg.target_system in (0, self.cfg.sysid)
+        return msg.target_system == self.cfg.sysid and msg.target_component in (0, self.cfg.compid)
 
     def _on_command(self, msg: Any, src: tuple[int, int], now: float) -> list[Action]:
         cmd = msg.command

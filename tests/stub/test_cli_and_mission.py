@@ -17,6 +17,7 @@ import pytest
 
 from sitl_stub import Stub, StubConfig
 from sitl_stub.collisions import CollisionMonitor
+from sitl_stub.geo import PX4_DEFAULT_HOME, MissionFrame
 from sitl_stub.mission_file import Circle, MissionError, Polyline, load, sample_starts
 from sitl_stub.modes import Mode
 from tests.stub.conftest import free_base_port, open_gcs, stream_until, until
@@ -67,11 +68,12 @@ def test_mission_list_obstacles_and_errors(tmp_path: Path) -> None:
 
 
 def test_collision_monitor_pairs_and_obstacles() -> None:
+    starts = np.array([[0.0, 0.0], [10.0, 0.0], [50.0, 50.0]])
     mon = CollisionMonitor(
         [1, 2, 3],
-        np.array([[0.0, 0.0], [10.0, 0.0], [50.0, 50.0]]),
         2.0,
         (Circle((50.0, 55.0), 2.0), Polyline(((0.0, 20.0), (10.0, 20.0)))),
+        MissionFrame.from_starts(PX4_DEFAULT_HOME, starts),
     )
     pos = np.zeros((3, 3))  # local NED, each at its own start
     mon.check(0.0, pos)

@@ -54,7 +54,7 @@ def test_collisions_compare_vehicles_in_one_frame() -> None:
     With start + local (parallel frames) they would be 4.27 m apart and never touch.
     """
     starts = np.array([[0.0, 0.0], [D, 0.0]])
-    mon = CollisionMonitor([1, 2], starts, 2.0, (), MissionFrame.from_starts(H, starts))
+    mon = CollisionMonitor([1, 2], 2.0, (), MissionFrame.from_starts(H, starts))
     # vehicle 2 (origin O) at O's local (5000, 0) = P; vehicle 1 (origin H) at P as well,
     # which in H's frame is P's mission coordinates
     pos = np.array([[P_MISSION[0], P_MISSION[1], -10.0], [D, 0.0, -10.0]])
@@ -63,13 +63,6 @@ def test_collisions_compare_vehicles_in_one_frame() -> None:
     assert mon.contacts[0].min_distance < 1e-6
     offset_only = np.hypot(P_MISSION[1] - D, P_MISSION[0] - D)
     assert offset_only > mon.radius
-
-
-def test_default_collision_frame_is_px4s_default_home() -> None:
-    """Without a frame the monitor places starts around PX4's default home, exactly."""
-    starts = np.array([[0.0, 0.0], [10.0, 0.0]])
-    mon = CollisionMonitor([1, 2], starts, 1.0, ())
-    np.testing.assert_allclose(mon.world(np.zeros((2, 3)))[:, :2], starts, atol=1e-9)
 
 
 async def test_vehicle_booted_5km_east_flying_5km_north_is_placed_within_1cm(
