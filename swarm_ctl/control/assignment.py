@@ -81,15 +81,6 @@ def predecessor_of(node: int, leader_node: int) -> int:
     return node
 
 
-@kernel
-def predecessor(node: IntArray, leader_node: int) -> IntArray:
-    """:func:`predecessor_of` for every node in ``node``."""
-    result = np.empty_like(node)
-    for m in range(node.shape[0]):
-        result[m] = predecessor_of(node[m], leader_node)
-    return result
-
-
 def assign(
     z: ComplexArray,
     active: BoolArray,
