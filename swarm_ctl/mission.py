@@ -36,7 +36,7 @@ from swarm_ctl.control.params import (
     Polyline,
     RepulsionDamping,
 )
-from swarm_ctl.mavlink.links import LinkError, parse_link
+from swarm_ctl.mavlink.links import Link, LinkError, parse_link
 
 FloatArray = np.ndarray[Any, np.dtype[np.float64]]
 
@@ -100,11 +100,28 @@ class StartRegion(_Model):
 MAX_SYSTEM_ID = 255
 
 
+def _check_link(value: str | None) -> str | None:
+    if value is not None:
+        try:
+            parse_link(value)
+        except LinkError as exc:
+            raise ValueError(str(exc)) from None
+    return value
+
+
+def _same_port(a: Link, b: Link) -> bool:
+    """Two different udpin links that would bind one socket (same port, and the same or
+    a wildcard address)."""
+    wildcard = ("0.0.0.0", "::")
+    return a != b and (a.host == b.host or a.host in wildcard or b.host in wildcard)
+
+
 class VehicleSpec(_Model):
     """One vehicle: its id, start position, (optionally) its link and MAVLink system id.
 
-    ``system_id`` defaults to ``id``. MAVLink has only 255 system ids; a larger swarm
-    gives each vehicle its own link, and ids may then repeat across links.
+    ``system_id`` defaults to ``id``. Vehicles on one link are told apart by system id,
+    so system ids are unique on a link; MAVLink has only 255 of them, so a larger swarm
+    spreads over several links, and ids may then repeat across links.
     """
 
     id: Annotated[int, Field(ge=1)]
@@ -128,20 +145,25 @@ class VehicleSpec(_Model):
     @field_validator("link")
     @classmethod
     def _link_parses(cls, value: str | None) -> str | None:
-        if value is not None:
-            try:
-                parse_link(value)
-            except LinkError as exc:
-                raise ValueError(str(exc)) from None
-        return value
+        return _check_link(value)
 
 
 class Vehicles(_Model):
-    """Either ``count`` vehicles placed in ``start_region``, or an explicit ``list``."""
+    """Either ``count`` vehicles placed in ``start_region``, or an explicit ``list``.
+
+    ``link`` is the link of every vehicle that names none of its own: one radio, router
+    or UDP port that carries them all, told apart by system id.
+    """
 
     count: Annotated[int, Field(ge=1, le=5000)] | None = None
     start_region: StartRegion | None = None
     list: tuple[VehicleSpec, ...] | None = None
+    link: str | None = None
+
+    @field_validator("link")
+    @classmethod
+    def _link_parses(cls, value: str | None) -> str | None:
+        return _check_link(value)
 
     @model_validator(mode="after")
     def _one_form(self) -> Vehicles:
@@ -159,9 +181,10 @@ class Vehicles(_Model):
             if dup:
                 raise ValueError(f"duplicate vehicle id(s) {dup}")
             with_link = sum(v.link is not None for v in self.list)
-            if 0 < with_link < len(self.list):
+            if self.link is None and 0 < with_link < len(self.list):
                 raise ValueError(
-                    "give a link for every vehicle (real aircraft) or for none (bundled stub)"
+                    "give a link for every vehicle (real aircraft) or for none (bundled stub), "
+                    "or vehicles.link for those without one"
                 )
         return self
 
@@ -370,7 +393,48 @@ class Mission(_Model):
             )
         if self.flight.geofence.min_alt >= self.flight.geofence.max_alt:
             raise ValueError("flight.geofence: min_alt must be below max_alt")
+        problem = self._shared_link_problem()
+        if problem:
+            raise ValueError(problem)
         return self
+
+    def _shared_link_problem(self) -> str:
+        """The first vehicle whose system id another vehicle of its link has, or whose
+        udpin port another link binds: vehicles on one link are told apart by system id
+        alone, and one port is one link (write the same URL to share it)."""
+        count = self.vehicles.count
+        if count is not None and self.vehicles.link is not None and count > MAX_SYSTEM_ID:
+            return (
+                f"vehicles.count: {count} vehicles on one link (vehicles.link) need as many "
+                f"system ids, MAVLink has {MAX_SYSTEM_ID}"
+            )
+        owners: dict[tuple[Link, int], int] = {}
+        ports: dict[int, Link] = {}
+        ids, system_ids = self.vehicle_ids(), self.system_ids()
+        for i, url in enumerate(self.links()):
+            if url is None:
+                continue
+            link = parse_link(url)
+            field = self._link_field(i)
+            if link.kind == "udpin" and _same_port(ports.setdefault(link.port, link), link):
+                return (
+                    f"{field}: {link} binds port {link.port}, which {ports[link.port]} binds "
+                    "too: give vehicles that share a port the same link"
+                )
+            owner = owners.setdefault((link, system_ids[i]), i)
+            if owner != i:
+                where = f"vehicles.list.{i}.system_id" if self.vehicles.list else field
+                return (
+                    f"{where}: system id {system_ids[i]} is vehicle {ids[owner]}'s too, on "
+                    f"the same link {link}: system ids must be unique on a link"
+                )
+        return ""
+
+    def _link_field(self, i: int) -> str:
+        """Where vehicle ``i``'s link is written."""
+        if self.vehicles.list is not None and self.vehicles.list[i].link is not None:
+            return f"vehicles.list.{i}.link"
+        return "vehicles.link"
 
     # -- derived values -------------------------------------------------------------
 
@@ -402,10 +466,12 @@ class Mission(_Model):
         return sample_starts(region.x, region.y, self.vehicles.count, spacing, region.seed)
 
     def links(self) -> list[str | None]:
-        """Each vehicle's link URL, or None where the mission names none."""
+        """Each vehicle's link URL (its own, else ``vehicles.link``), or None where the
+        mission names none. Equal links are one link that carries several vehicles."""
+        shared = self.vehicles.link
         if self.vehicles.list is not None:
-            return [v.link for v in self.vehicles.list]
-        return [None] * self.vehicles.n
+            return [v.link if v.link is not None else shared for v in self.vehicles.list]
+        return [shared] * self.vehicles.n
 
     @cached_property
     def control_params(self) -> ControlParams:

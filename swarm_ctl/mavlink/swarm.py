@@ -1,4 +1,4 @@
-"""The swarm's MAVLink I/O: one connection per vehicle, receiving, heartbeats, setpoints.
+"""The swarm's MAVLink I/O: every vehicle's link, receiving, heartbeats, setpoints.
 
 This module knows how to talk to N vehicles and nothing about the flight: it folds
 every received message into :class:`FleetState`, routes COMMAND_ACKs, sends the GCS
@@ -19,6 +19,12 @@ There is no TIMESYNC and no setpoint stream; :meth:`Swarm.publish` and
 :meth:`Swarm.start_streaming` raise :class:`PassiveError`, and every connection refuses
 any other message (a command, a parameter request) with the same error, so no code
 path above can reach a watched aircraft.
+
+Shared links. Vehicles whose links are equal share one endpoint (one socket), which
+tells them apart by system id (:mod:`swarm_ctl.mavlink.connection`). A system id heard
+there that the mission does not put on the link is never folded in; it comes out of
+:meth:`Swarm.stranger_reports` once when first heard and then at most once every
+:data:`STRANGER_REPORT_PERIOD` while it keeps talking, never per datagram.
 """
 
 from __future__ import annotations
@@ -34,10 +40,11 @@ from pymavlink.dialects.v20 import common as mavlink2
 from swarm_ctl.clock import VehicleClock
 from swarm_ctl.mavlink import gcs
 from swarm_ctl.mavlink.commands import ack_is_ours, ack_mailbox
-from swarm_ctl.mavlink.connection import MavConnection, OnMessage, Tap
+from swarm_ctl.mavlink.connection import LinkEndpoint, MavConnection, OnMessage, Stranger, Tap
 from swarm_ctl.mavlink.fleet import BoolArray, FleetState, FloatArray
 from swarm_ctl.mavlink.links import Link
 from swarm_ctl.mavlink.param_protocol import param_mailbox
+from swarm_ctl.mavlink.transport import Address
 
 #: SET_POSITION_TARGET_LOCAL_NED type_mask: use vx, vy, vz only (ignore position,
 #: acceleration, yaw and yaw rate; PX4 then holds the current heading).
@@ -53,6 +60,10 @@ VELOCITY_MASK = (
 )
 
 
+#: Vehicle seconds between two reports of one unknown system id that keeps talking.
+STRANGER_REPORT_PERIOD = 10.0
+
+
 class PassiveError(RuntimeError):
     """Something tried to send to a vehicle over a passive (watch-only) swarm."""
 
@@ -61,12 +72,12 @@ def _is_gcs_heartbeat(msg: Any) -> bool:
     return bool(msg.get_type() == "HEARTBEAT" and msg.type == mavlink2.MAV_TYPE_GCS)
 
 
-class _Connection(MavConnection):
-    """A vehicle's connection that a passive swarm restricts to the GCS heartbeat (or
-    to nothing): the wire-level guarantee of passive mode, whoever calls :meth:`send`."""
+class _Endpoint(LinkEndpoint):
+    """A link that a passive swarm restricts to the GCS heartbeat (or to nothing): the
+    wire-level guarantee of passive mode, whoever calls :meth:`send` or :meth:`broadcast`."""
 
-    def __init__(self, index: int, link: Link, on_message: OnMessage, tap: Tap | None) -> None:
-        super().__init__(index, link, on_message, tap)
+    def __init__(self, link: Link, on_message: OnMessage, tap: Tap | None) -> None:
+        super().__init__(link, on_message, tap)
         self.passive = False
         self.heartbeat = True  # when passive: the GCS heartbeat may still go out
         self.commands = False  # when passive: an operator's COMMAND_LONG may go out
@@ -78,13 +89,13 @@ class _Connection(MavConnection):
             return True
         return self.heartbeat and _is_gcs_heartbeat(msg)
 
-    def send(self, msg: Any) -> bool:
+    def _write(self, msg: Any, to: tuple[Address | None, ...] | list[Address]) -> bool:
         if not self._allowed(msg):
             allowed = "nothing but the GCS heartbeat" if self.heartbeat else "nothing"
             raise PassiveError(
                 f"link {self.link} is passive (it sends {allowed}): refusing {msg.get_type()}"
             )
-        return super().send(msg)
+        return super()._write(msg, to)
 
 
 class Swarm:
@@ -101,13 +112,14 @@ class Swarm:
         tap: Callable[[bytes], None] | None = None,
     ) -> None:
         self.vehicle_ids = vehicle_ids  # the mission's names for the vehicles (logs, people)
-        self.system_ids = system_ids  # their MAVLink system ids (1..255; reused across links)
+        self.system_ids = system_ids  # MAVLink system ids (1..255; unique on a link)
         self.clock = clock
         self.rate = rate
         self.fleet = FleetState(np.array(system_ids, dtype=np.int64), home)
         self.acks = ack_mailbox()
         self.params = param_mailbox()
-        self.conns = [_Connection(i, link, self._on_message, tap) for i, link in enumerate(links)]
+        self.endpoints: list[_Endpoint] = []  # one per distinct link, in first-use order
+        self.conns = self._connect(links, tap)  # one per vehicle row
         n = len(vehicle_ids)
         self.v_sp = np.zeros((n, 3))  # NED velocity setpoints
         self.streaming = np.zeros(n, bool)
@@ -115,6 +127,31 @@ class Swarm:
         self._tasks: list[asyncio.Task[None]] = []
         self.setpoints_sent = 0
         self.passive = False
+
+    def _connect(self, links: list[Link], tap: Tap | None) -> list[MavConnection]:
+        """Each vehicle's handle on its link; vehicles with equal links share one
+        endpoint. ValueError if two of them share a link and a system id."""
+        by_link: dict[Link, _Endpoint] = {}
+        conns = []
+        for i, link in enumerate(links):
+            endpoint = by_link.get(link)
+            if endpoint is None:
+                endpoint = by_link[link] = _Endpoint(link, self._on_message, tap)
+                self.endpoints.append(endpoint)
+            try:
+                endpoint.attach(i, self.system_ids[i])
+            except ValueError:
+                other = self.vehicle_ids[endpoint.routes[self.system_ids[i]]]
+                raise ValueError(
+                    f"vehicles {other} and {self.vehicle_ids[i]} share link {link} and "
+                    f"system id {self.system_ids[i]}: nothing could tell them apart"
+                ) from None
+            conns.append(MavConnection.on(endpoint, i))
+        return conns
+
+    def _vehicles(self, endpoint: LinkEndpoint) -> str:
+        ids = [str(self.vehicle_ids[row]) for row in endpoint.rows]
+        return f"vehicle{'s' if len(ids) > 1 else ''} {', '.join(ids)}"
 
     # -- lifecycle ----------------------------------------------------------------------
 
@@ -131,16 +168,14 @@ class Swarm:
         (``watch --allow-commands``: an operator's land/hold/RTL all), nothing else.
         """
         self.passive = passive
-        for conn in self.conns:
-            conn.passive, conn.heartbeat, conn.commands = passive, heartbeat, commands
-        for conn in self.conns:
+        for endpoint in self.endpoints:
+            endpoint.passive, endpoint.heartbeat, endpoint.commands = passive, heartbeat, commands
+        for endpoint in self.endpoints:
             try:
-                await conn.open()
+                await endpoint.open()
             except OSError as exc:
                 self._close_links()
-                raise OSError(
-                    f"link {conn.link} (vehicle {self.vehicle_ids[conn.index]}): {exc}"
-                ) from exc
+                raise OSError(f"link {endpoint.link} ({self._vehicles(endpoint)}): {exc}") from exc
         if passive:
             self._tasks = (
                 [asyncio.create_task(self._heartbeats(), name="gcs-heartbeat")] if heartbeat else []
@@ -161,8 +196,8 @@ class Swarm:
         self._close_links()
 
     def _close_links(self) -> None:
-        for conn in self.conns:
-            conn.close()
+        for endpoint in self.endpoints:
+            endpoint.close()
 
     # -- receiving ----------------------------------------------------------------------
 
@@ -170,12 +205,45 @@ class Swarm:
         self.fleet.apply(index, msg, self.clock.now())
         if msg.get_srcSystem() != self.system_ids[index]:
             return
+        if msg.get_srcComponent() != mavlink2.MAV_COMP_ID_AUTOPILOT1:
+            return  # commands and parameters go to the autopilot: only it answers them
         mtype = msg.get_type()
         if mtype == "COMMAND_ACK":
             if ack_is_ours(msg):  # PX4 addresses an ACK to the command's sender
                 self.acks.deliver(index, msg)
         elif mtype == "PARAM_VALUE":
             self.params.deliver(index, msg)
+
+    # -- unknown system ids -------------------------------------------------------------
+
+    def strangers(self, index: int) -> list[Stranger]:
+        """The unknown system ids heard on vehicle ``index``'s link (a shared one; on a
+        vehicle's own link another id is :attr:`FleetState.foreign`)."""
+        return list(self.conns[index].endpoint.strangers.values())
+
+    def stranger_reports(self) -> list[dict[str, Any]]:
+        """Unknown system ids to report now: each one when first heard, then at most
+        once every :data:`STRANGER_REPORT_PERIOD` vehicle seconds while it keeps talking
+        (``messages``: how many it has sent so far)."""
+        now = self.clock.now()
+        out = []
+        for endpoint in self.endpoints:
+            for s in endpoint.strangers.values():
+                first = s.reported < 0
+                if first or (
+                    s.messages > s.reported and now - s.reported_at >= STRANGER_REPORT_PERIOD
+                ):
+                    s.reported, s.reported_at = s.messages, now
+                    out.append(
+                        {
+                            "link": str(endpoint.link),
+                            "system_id": s.system_id,
+                            "component_id": s.component_id,
+                            "messages": s.messages,
+                            "first": first,
+                        }
+                    )
+        return out
 
     # -- periodic senders ---------------------------------------------------------------
 
@@ -185,16 +253,16 @@ class Swarm:
     async def _heartbeats(self) -> None:
         """GCS heartbeat at 1 Hz: PX4 refuses to arm without one (NAV_DLL_ACT)."""
         while True:
-            for conn in self.conns:
-                conn.send(gcs.heartbeat())
+            for endpoint in self.endpoints:
+                endpoint.broadcast(gcs.heartbeat())
             await self.clock.sleep(1.0)
 
     async def _timesync(self) -> None:
         """TIMESYNC pings at 1 Hz; the answers give each link's round-trip time."""
         while True:
             ts1 = int(self.clock.now() * 1e9)
-            for conn in self.conns:
-                conn.send(mavlink2.MAVLink_timesync_message(0, ts1))
+            for endpoint in self.endpoints:
+                endpoint.broadcast(mavlink2.MAVLink_timesync_message(0, ts1))
             await self.clock.sleep(1.0)
 
     # -- setpoints ----------------------------------------------------------------------

@@ -20,18 +20,21 @@ from typing import Protocol
 
 from swarm_ctl.mavlink.links import Link
 
-OnData = Callable[[bytes], None]
+#: The source address of a datagram (UDP); None on a byte stream (TCP, serial).
+Address = tuple[str, int]
+OnData = Callable[[bytes, Address | None], None]
 
 UDP_MAX_DATAGRAM = 65535
 UDP_DRAIN_MAX = 1024  # datagrams per readiness callback, so one flooded link cannot starve the rest
-UDP_RCVBUF = 1 << 20  # room for a stall's worth of telemetry
+UDP_RCVBUF = 1 << 20  # per vehicle on the socket: room for a stall's worth of telemetry
 
 
 class Transport(Protocol):
     """What a MAVLink connection needs from its transport."""
 
-    def send(self, data: bytes) -> bool:
-        """Queue ``data``; False when there is nowhere to send yet (udpin before a peer)."""
+    def send(self, data: bytes, to: Address | None = None) -> bool:
+        """Queue ``data`` (UDP: to ``to``, else the peer); False when there is nowhere to
+        send yet (udpin before a peer). Byte streams have one peer and ignore ``to``."""
         ...
 
     def close(self) -> None:
@@ -45,7 +48,9 @@ class Transport(Protocol):
 
 
 class _Udp:
-    """UDP endpoint. ``udpin`` latches the first sender as its peer, as PX4 does.
+    """UDP endpoint. ``udpin`` latches the first sender as its peer, as PX4 does; a
+    shared link (several vehicles on one port) sends each vehicle's datagrams to the
+    address that vehicle's come from (``send(data, to)``), see :mod:`connection`.
 
     Not asyncio's datagram transport: that reads one datagram per socket per loop
     iteration, so after the loop stalls (a GC pause, a slow tick) the flight would act on
@@ -71,13 +76,14 @@ class _Udp:
                 return
             if self.remote is None:
                 self.remote = (str(addr[0]), int(addr[1]))
-            self.on_data(data)
+            self.on_data(data, addr)
 
-    def send(self, data: bytes) -> bool:
-        if self.remote is None or self.sock.fileno() < 0:
+    def send(self, data: bytes, to: Address | None = None) -> bool:
+        to = to or self.remote
+        if to is None or self.sock.fileno() < 0:
             return False
         try:
-            self.sock.sendto(data, self.remote)
+            self.sock.sendto(data, to)
         except OSError:  # buffer full or no route: a lost datagram, as on a radio
             return False
         return True
@@ -92,14 +98,15 @@ class _Udp:
         return f"{self.remote[0]}:{self.remote[1]}" if self.remote else "(no peer yet)"
 
 
-def _udp_socket(host: str, port: int) -> socket.socket:
-    """A bound non-blocking UDP socket (OSError if the address is unusable)."""
+def _udp_socket(host: str, port: int, vehicles: int = 1) -> socket.socket:
+    """A bound non-blocking UDP socket (OSError if the address is unusable), with a
+    receive buffer for ``vehicles`` vehicles' telemetry (a shared link carries several)."""
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
     sock = socket.socket(family, socket.SOCK_DGRAM)
     try:
         sock.setblocking(False)
-        with contextlib.suppress(OSError):  # the kernel caps it at rmem_max
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF)
+        with contextlib.suppress(OSError):  # the kernel caps it at net.core.rmem_max
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF * vehicles)
         sock.bind((host, port))
     except OSError:
         sock.close()
@@ -118,9 +125,9 @@ class _Tcp:
 
     async def _read(self, reader: asyncio.StreamReader, on_data: OnData) -> None:
         while chunk := await reader.read(4096):
-            on_data(chunk)
+            on_data(chunk, None)
 
-    def send(self, data: bytes) -> bool:
+    def send(self, data: bytes, to: Address | None = None) -> bool:
         if self.writer.is_closing():
             return False
         self.writer.write(data)
@@ -156,7 +163,7 @@ class _Serial:
                 return
             if chunk:
                 with contextlib.suppress(RuntimeError):  # loop already closed
-                    loop.call_soon_threadsafe(on_data, chunk)
+                    loop.call_soon_threadsafe(on_data, chunk, None)
 
     def _write(self) -> None:
         while not self._stop.is_set():
@@ -168,7 +175,7 @@ class _Serial:
             except Exception:
                 return
 
-    def send(self, data: bytes) -> bool:
+    def send(self, data: bytes, to: Address | None = None) -> bool:
         try:
             self._out.put_nowait(data)
         except queue.Full:
@@ -184,14 +191,15 @@ class _Serial:
         return self._peer
 
 
-async def open_transport(link: Link, on_data: OnData) -> Transport:
-    """Open the transport a link URL names; OSError if the address is unusable."""
+async def open_transport(link: Link, on_data: OnData, vehicles: int = 1) -> Transport:
+    """Open the transport a link URL names for ``vehicles`` vehicles; OSError if the
+    address is unusable."""
     loop = asyncio.get_running_loop()
     if link.kind == "udpin":
-        return _Udp(_udp_socket(link.host, link.port), on_data, None)
+        return _Udp(_udp_socket(link.host, link.port, vehicles), on_data, None)
     if link.kind == "udpout":
         wildcard = "::" if ":" in link.host else "0.0.0.0"
-        return _Udp(_udp_socket(wildcard, 0), on_data, (link.host, link.port))
+        return _Udp(_udp_socket(wildcard, 0, vehicles), on_data, (link.host, link.port))
     if link.kind == "tcp":
         reader, writer = await asyncio.open_connection(link.host, link.port)
         return _Tcp(reader, writer, on_data)
