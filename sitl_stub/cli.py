@@ -14,6 +14,7 @@ from pathlib import Path
 from . import telemetry
 from .faults import FaultPlan, parse_at
 from .geo import parse_home
+from .links import PX4_LAST_OWN_PORT_INSTANCE
 from .mission_file import MissionError, load
 from .server import Stub, StubConfig
 
@@ -25,6 +26,21 @@ def _parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--vehicles", type=int, default=None, help="number of vehicles")
     parser.add_argument("--base-port", type=int, default=14540, help="vehicle i sends to this + i")
+    wiring = parser.add_mutually_exclusive_group()
+    wiring.add_argument(
+        "--shared-port",
+        type=int,
+        default=None,
+        metavar="P",
+        help="every vehicle sends to this one port (a radio, a router endpoint): "
+        "one GCS link for all, told apart by system id",
+    )
+    wiring.add_argument(
+        "--px4-ports",
+        action="store_true",
+        help="PX4 SITL's own ports: vehicle i sends to base + i up to i = 9, and every "
+        "vehicle past 9 to base + 9 (14549), as px4-rc.mavlink does",
+    )
     parser.add_argument(
         "--bind-base-port",
         type=int,
@@ -118,6 +134,8 @@ def config_from_args(args: argparse.Namespace) -> StubConfig:
         raise SystemExit("sitl-stub: --tick must be between 0.0005 and 1 s")
     if args.speed <= 0:
         raise SystemExit("sitl-stub: --speed must be > 0")
+    if args.shared_port is not None and not 0 < args.shared_port < 65536:
+        raise SystemExit("sitl-stub: --shared-port must be a port number in 1..65535")
     if args.vehicles is None and mission is None:
         raise SystemExit("sitl-stub: give --vehicles N or --mission FILE")
     try:
@@ -128,6 +146,8 @@ def config_from_args(args: argparse.Namespace) -> StubConfig:
     return StubConfig(
         vehicles=args.vehicles,
         base_port=args.base_port,
+        shared_port=args.shared_port,
+        px4_ports=args.px4_ports,
         bind_base_port=args.bind_base_port,
         speed=args.speed,
         home=args.home,
@@ -141,6 +161,18 @@ def config_from_args(args: argparse.Namespace) -> StubConfig:
     )
 
 
+def _wiring(config: StubConfig, n: int) -> str:
+    """Where the vehicles send, for the "up" line."""
+    host = config.target_host
+    if config.shared_port is not None:
+        return f"{host}:{config.shared_port} (one port for all)"
+    last = config.base_port + (
+        min(n - 1, PX4_LAST_OWN_PORT_INSTANCE) if config.px4_ports else n - 1
+    )
+    scheme = " (PX4 SITL's ports)" if config.px4_ports else ""
+    return f"{host}:{config.base_port}..{last}{scheme}"
+
+
 async def run(config: StubConfig, report: Path | None, duration: float | None) -> int:
     """Run until a signal (or the simulated duration), then print and write the summary."""
     stop = asyncio.Event()
@@ -152,9 +184,8 @@ async def run(config: StubConfig, report: Path | None, duration: float | None) -
         # pymavlink) out of the collector's full passes, which would stall every vehicle.
         gc.collect()
         gc.freeze()
-        first, last = config.base_port, config.base_port + stub.n - 1
         print(
-            f"sitl-stub: {stub.n} vehicles up, sending to {config.target_host}:{first}..{last}, "
+            f"sitl-stub: {stub.n} vehicles up, sending to {_wiring(config, stub.n)}, "
             f"speed {config.speed:g}x",
             flush=True,
         )

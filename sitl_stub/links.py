@@ -1,8 +1,11 @@
 """Every vehicle's UDP endpoint and ground-station partner, with the faults on each datagram.
 
-Like PX4 SITL, vehicle i sends to 127.0.0.1:(base_port + i) until it hears from someone,
-then latches the first sender's address as its partner. A vehicle's frames of one tick
-go out bundled, in datagrams of at most MAX_DATAGRAM bytes, as PX4 sends them.
+Like PX4 SITL, each vehicle has its own socket and sends to 127.0.0.1 on its target port
+until it hears from someone, then latches the first sender's address as its partner.
+Which port is the wiring's (:func:`target_ports`): base_port + i by default; one port for
+all (``--shared-port``: a radio, a router endpoint); or PX4 SITL's own scheme
+(``--px4-ports``). A vehicle's frames of one tick go out bundled, in datagrams of at
+most MAX_DATAGRAM bytes, as PX4 sends them.
 """
 
 from __future__ import annotations
@@ -32,6 +35,22 @@ class Traffic:
     handler_errors: int = 0
     unsigned_dropped: int = 0
     last_error: str = ""
+
+
+#: PX4 SITL's last API port of its own: ``px4-rc.mavlink`` (ROMFS/px4fmu_common/init.d-posix)
+#: sends instance i to 14540 + i, and every instance past 9 to 14549 as well.
+PX4_LAST_OWN_PORT_INSTANCE = 9
+
+
+def target_ports(n: int, base_port: int, shared_port: int | None, px4_ports: bool) -> list[int]:
+    """Where each of ``n`` vehicles sends until it hears a partner: ``shared_port`` for
+    all, or PX4's scheme (base_port + min(i, 9); 14540 + i, then 14549, at the default
+    base), or base_port + i."""
+    if shared_port is not None:
+        return [shared_port] * n
+    if px4_ports:
+        return [base_port + min(i, PX4_LAST_OWN_PORT_INSTANCE) for i in range(n)]
+    return [base_port + i for i in range(n)]
 
 
 class Endpoint:
@@ -90,12 +109,15 @@ class Links:
     """All vehicles' endpoints and partners; loss and latency applied both ways."""
 
     def __init__(
-        self, n: int, target_host: str, base_port: int, faults: LinkFaults, deliver: Deliver
+        self, target_host: str, targets: list[int], faults: LinkFaults, deliver: Deliver
     ) -> None:
-        """``deliver(i, data, sender)`` gets each datagram that reaches vehicle i."""
+        """Vehicle i sends to target_host:targets[i] until it latches a partner;
+        ``deliver(i, data, sender)`` gets each datagram that reaches vehicle i."""
+        n = len(targets)
         self.faults = faults
         self.traffic = Traffic()
-        self.partners: list[tuple[str, int]] = [(target_host, base_port + i) for i in range(n)]
+        self.targets = list(targets)
+        self.partners: list[tuple[str, int]] = [(target_host, port) for port in targets]
         self.latched = [False] * n
         self.endpoints: list[Endpoint] = []
         self._deliver = deliver

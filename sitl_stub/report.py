@@ -6,7 +6,8 @@ Schema (distances in metres, times in simulated seconds)::
     home {lat, lon, alt}                  the mission home (frame anchor)
     safety_radius                         collision threshold
     vehicles[]:
-      sysid, index, target_port (base+i), local_port (bound), start [x, y]
+      sysid, index, target_port (where it sends until it has a partner),
+      partner [host, port] (where it sends now), local_port (bound), start [x, y]
       position [east, north, up]          mission frame, from home
       local_ned [n, e, d], velocity_ned   vehicle frame (origin = its start)
       armed, mode ("OFFBOARD", "AUTO.LOITER", ...), killed, battery (0..1)
@@ -53,7 +54,8 @@ def vehicles(stub: Stub) -> list[dict[str, Any]]:
             {
                 "sysid": vehicle.cfg.sysid,
                 "index": i,
-                "target_port": stub.config.base_port + i,
+                "target_port": stub.links.targets[i],
+                "partner": list(stub.links.partners[i]),
                 "local_port": local_ports[i] if local_ports else None,
                 "start": [start.x, start.y],
                 "position": _rounded(world[i]),

@@ -24,7 +24,7 @@ from .collisions import CollisionMonitor
 from .dynamics import Fleet, Snapshot
 from .faults import FaultPlan, FaultSchedule, LinkFaults
 from .geo import PX4_DEFAULT_HOME, GeoPoint, MissionFrame
-from .links import Address, Links
+from .links import Address, Links, target_ports
 from .mission_file import MissionInfo, StartSpec, grid_starts
 from .params import ParamStore
 from .receiver import Receiver
@@ -43,6 +43,8 @@ class StubConfig:
 
     vehicles: int | None = None
     base_port: int = 14540
+    shared_port: int | None = None  # every vehicle sends here (one GCS port for all)
+    px4_ports: bool = False  # PX4 SITL's scheme: base + i, and base + 9 past instance 9
     bind_base_port: int = 0  # 0: each vehicle binds an ephemeral port
     speed: float = 1.0
     home: GeoPoint | None = None
@@ -113,9 +115,8 @@ class Stub:
         )
         self.link_faults = LinkFaults(config.faults, config.seed, self.n)
         self.fault_schedule = FaultSchedule(config.faults)
-        self.links = Links(
-            self.n, config.target_host, config.base_port, self.link_faults, self._on_datagram
-        )
+        targets = target_ports(self.n, config.base_port, config.shared_port, config.px4_ports)
+        self.links = Links(config.target_host, targets, self.link_faults, self._on_datagram)
         self.clock = SimClock(config.speed, config.tick)
         self._guidance_changed: set[int] = set()
 

@@ -205,9 +205,10 @@ def _dashboard(
 @click.option(
     "--sitl",
     type=click.Choice(["stub", "px4"]),
-    default="stub",
-    show_default=True,
-    help="What flies a mission that names no links: the bundled stub or real PX4 SITL (SIH).",
+    default=None,
+    help="What flies the mission: the bundled stub or real PX4 SITL (SIH). Default: the "
+    "stub unless the mission names links (then real vehicles); 'stub' with links serves "
+    "them (udpin on this machine: vehicles.link shared by all, base+i or PX4's ports).",
 )
 @click.option(
     "--px4-bundle",
@@ -224,7 +225,7 @@ def fly(
     sitl_speed: float,
     base_port: int,
     stub_args: tuple[str, ...],
-    sitl: str,
+    sitl: str | None,
     px4_bundle: str | None,
     no_live: bool,
     dashboard_at: Listen | None,
@@ -232,7 +233,8 @@ def fly(
     mqtt_url: str | None,
     mqtt_ca: str | None,
 ) -> None:
-    """Fly MISSION over MAVLink: the bundled stub unless the mission names links."""
+    """Fly MISSION over MAVLink: the bundled stub unless the mission names links (or
+    --sitl says otherwise)."""
     from swarm_ctl.flight.embedded_stub import StubError
     from swarm_ctl.flight.fly import FlyOptions
     from swarm_ctl.flight.fly import fly as fly_mission
@@ -252,7 +254,7 @@ def fly(
         sitl_speed=sitl_speed,
         base_port=base_port,
         stub_args=list(stub_args),
-        sitl="px4" if sitl == "px4" else "stub",
+        sitl="px4" if sitl == "px4" else "stub" if sitl == "stub" else None,
         px4_bundle=Path(px4_bundle) if px4_bundle else None,
         live=not no_live,
         viewers=_dashboard(dashboard_at, token_file, scene, operator.command)

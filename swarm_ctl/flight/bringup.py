@@ -68,6 +68,14 @@ async def connect(swarm: Swarm, i: int, timeout: float) -> None:
         raise BringUpError(
             vehicle_id, f"link {link} answers with system id {seen}, expected {system_id}"
         )
+    if swarm.conns[i].endpoint.shared:
+        strangers = sorted(s.system_id for s in swarm.strangers(i))
+        heard = f"; it hears unknown system id(s) {strangers}" if strangers else ""
+        raise BringUpError(
+            vehicle_id,
+            f"no heartbeat from system {system_id} on shared link {link} within {timeout:g} s"
+            + heard,
+        )
     raise BringUpError(vehicle_id, f"no heartbeat on link {link} within {timeout:g} s")
 
 
@@ -80,13 +88,18 @@ def check_identities(swarm: Swarm) -> list[str]:
         for i, system_id in enumerate(swarm.system_ids)
         if fleet.heard_system_id[i] == system_id
     }
-    for i, seen in enumerate(fleet.foreign):
-        for system_id in sorted(seen):
-            if system_id in owner:
-                problems.append(
-                    f"system id {system_id} is heard on link {swarm.conns[i].link} and on "
-                    f"link {swarm.conns[owner[system_id]].link}: duplicate system id"
-                )
+    heard_elsewhere = [
+        (i, system_id) for i, seen in enumerate(fleet.foreign) for system_id in sorted(seen)
+    ]
+    for endpoint in swarm.endpoints:  # a shared link's unknown ids, once per link
+        row = endpoint.rows[0]
+        heard_elsewhere += [(row, s) for s in sorted(endpoint.strangers)]
+    for i, system_id in heard_elsewhere:
+        if system_id in owner:
+            problems.append(
+                f"system id {system_id} is heard on link {swarm.conns[i].link} and on "
+                f"link {swarm.conns[owner[system_id]].link}: duplicate system id"
+            )
     return problems
 
 

@@ -1,4 +1,5 @@
-"""The bundled SITL stub as a child process, for missions that name no links.
+"""The bundled SITL stub as a child process, for missions that name no links (or, with
+``fly --sitl stub``, links the stub can serve: :func:`wiring_for`).
 
 ``swarm-ctl fly`` writes the mission's resolved start positions to a small YAML file
 (the stub reads only ``home``, ``vehicles``, ``obstacles`` and ``safety_radius``),
@@ -13,20 +14,20 @@ import contextlib
 import json
 import signal
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-from swarm_ctl.mavlink.links import SITL_BASE_PORT
+from swarm_ctl.mavlink.links import SITL_BASE_PORT, Link, px4_sitl_link
 from swarm_ctl.mission import Mission
 
 READY_TIMEOUT = 30.0  # wall seconds for the stub to bind its sockets
 
 
 class StubError(Exception):
-    """The bundled stub did not start or died."""
+    """The bundled stub did not start, died, or cannot serve the mission's links."""
 
 
 @dataclass
@@ -37,6 +38,42 @@ class StubOptions:
     base_port: int = SITL_BASE_PORT
     seed: int = 0
     extra_args: list[str] = field(default_factory=list)  # fault injection, rates
+    shared_port: int | None = None  # every vehicle sends to this port (one shared link)
+    px4_ports: bool = False  # PX4 SITL's ports: base + i, every vehicle past 9 to base + 9
+
+    def wiring_args(self) -> list[str]:
+        """The stub's arguments for where its vehicles send."""
+        if self.shared_port is not None:
+            return ["--shared-port", str(self.shared_port)]
+        return ["--base-port", str(self.base_port)] + (["--px4-ports"] if self.px4_ports else [])
+
+
+#: Where the stub's vehicles send: 127.0.0.1, so it serves udpin links of this machine.
+_STUB_SERVES_HOSTS = ("0.0.0.0", "127.0.0.1", "localhost")
+
+
+def wiring_for(links: list[Link], options: StubOptions) -> StubOptions:
+    """``options`` wired so the stub's vehicle i sends to ``links[i]``: one port for
+    all (``--shared-port``), PX4 SITL's ports or base + i. The links must be udpin on
+    this machine; StubError says why the stub cannot serve them otherwise."""
+    for link in links:
+        if link.kind != "udpin" or link.host not in _STUB_SERVES_HOSTS:
+            raise StubError(
+                f"the bundled stub serves udpin links on this machine only (its vehicles "
+                f"send to 127.0.0.1), not {link}"
+            )
+    ports = [link.port for link in links]
+    base = ports[0]
+    if len(set(ports)) == 1 and len(ports) > 1:
+        return replace(options, shared_port=base, px4_ports=False)
+    if ports == [base + i for i in range(len(ports))]:
+        return replace(options, base_port=base, shared_port=None, px4_ports=False)
+    if ports == [px4_sitl_link(i, base).port for i in range(len(ports))]:
+        return replace(options, base_port=base, shared_port=None, px4_ports=True)
+    raise StubError(
+        "the bundled stub wires its vehicles to one port for all, to base + i, or as PX4 "
+        f"SITL (base + i, then base + 9): the mission's ports {ports} are none of these"
+    )
 
 
 def resolved_mission(mission: Mission) -> dict[str, Any]:
@@ -85,8 +122,7 @@ class EmbeddedStub:
             "sitl_stub",
             "--mission",
             str(path),
-            "--base-port",
-            str(o.base_port),
+            *o.wiring_args(),
             "--speed",
             str(o.speed),
             "--seed",

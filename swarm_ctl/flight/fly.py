@@ -19,7 +19,7 @@ from typing import Any, Literal
 
 from swarm_ctl.clock import VehicleClock
 from swarm_ctl.control import Controller
-from swarm_ctl.flight.embedded_stub import EmbeddedStub, StubOptions
+from swarm_ctl.flight.embedded_stub import EmbeddedStub, StubOptions, wiring_for
 from swarm_ctl.flight.journal import FlightResult
 from swarm_ctl.flight.operator import OperatorChannel
 from swarm_ctl.flight.px4_sitl import Px4Error, Px4Sitl, find_bundle, px4_links
@@ -45,8 +45,11 @@ class FlyOptions:
     sitl_speed: float = 1.0
     base_port: int = 14540
     stub_args: list[str] = field(default_factory=list)
-    #: what flies a mission that names no links: the bundled stub, or real PX4 SITL
-    sitl: Literal["stub", "px4"] = "stub"
+    #: what flies the mission. None: the mission decides (its links are real vehicles;
+    #: no links, the bundled stub). "stub": the bundled stub, also for a mission whose
+    #: links it can serve (udpin on this machine: one shared port, base + i, or PX4
+    #: SITL's ports; see embedded_stub.wiring_for). "px4": real PX4 SITL, no links.
+    sitl: Literal["stub", "px4"] | None = None
     #: the PX4 SITL bundle folder (else $SWARM_CTL_PX4_BUNDLE), for ``sitl="px4"``
     px4_bundle: Path | None = None
     live: bool = True
@@ -81,28 +84,38 @@ async def _vehicles(
     mission: Mission, opts: FlyOptions, px4: Px4Sitl | None
 ) -> AsyncIterator[tuple[list[Link], VehicleClock, EmbeddedStub | None]]:
     """Real links at wall speed, PX4 SITL in real time, or the stub at ``sitl_speed``."""
-    if mission.links()[0] is not None:
+    named = mission.links()[0] is not None
+    if named and opts.sitl != "stub":
         yield _links(mission, opts.base_port), VehicleClock(1.0), None
         return
     if px4 is not None:
         async with px4:
             yield px4_links(mission), VehicleClock(1.0), None
         return
-    stub = EmbeddedStub(
-        mission,
-        opts.log_dir,
-        StubOptions(speed=opts.sitl_speed, base_port=opts.base_port, extra_args=opts.stub_args),
-    )
     links = _links(mission, opts.base_port)
+    stub = EmbeddedStub(mission, opts.log_dir, _stub_options(mission, opts))
     async with stub:
         yield links, VehicleClock(opts.sitl_speed), stub
+
+
+def _stub_options(mission: Mission, opts: FlyOptions) -> StubOptions:
+    """How to run the bundled stub; for a mission with links (``--sitl stub``), wired
+    to them, or StubError saying why the stub cannot serve them."""
+    options = StubOptions(
+        speed=opts.sitl_speed, base_port=opts.base_port, extra_args=opts.stub_args
+    )
+    if mission.links()[0] is None:
+        return options
+    return wiring_for(_links(mission, opts.base_port), options)
 
 
 def _px4(mission: Mission, opts: FlyOptions) -> Px4Sitl | None:
     """PX4 SITL for the mission, if asked for and the mission names no links; checked
     before anything starts. Real time only, on PX4's own fixed ports."""
-    if opts.sitl != "px4" or mission.links()[0] is not None:
+    if opts.sitl != "px4":
         return None
+    if mission.links()[0] is not None:
+        raise Px4Error("--sitl px4 starts PX4 SITL for a mission that names no links")
     if opts.base_port != SITL_BASE_PORT:
         raise Px4Error(f"PX4 SITL's ports are fixed: --base-port must be {SITL_BASE_PORT}")
     if opts.sitl_speed != 1.0:
@@ -114,10 +127,13 @@ def _px4(mission: Mission, opts: FlyOptions) -> Px4Sitl | None:
 
 async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutcome:
     """Fly ``mission``; never raises for vehicle trouble (that is in the result).
-    Raises :class:`Px4Error` before anything starts for an impossible PX4 SITL choice."""
+    Raises :class:`Px4Error` or :class:`StubError` before anything starts for an
+    impossible PX4 SITL or stub choice."""
     stop = asyncio.Event()
     ids = mission.vehicle_ids()
     px4 = _px4(mission, opts)
+    if opts.sitl == "stub":
+        _stub_options(mission, opts)  # a mission's links the stub cannot serve: say so now
     # Load (on a machine's first run: compile, ~15 s) the control kernels before any
     # link or stub exists: done later, the compile would hold the interpreter while
     # the vehicles' telemetry piles up unread (see Controller.warm_up).

@@ -107,6 +107,16 @@ class Journal:
         self.message = f"vehicle {drop.vehicle_id} dropped: {drop.reason}"
         self.write("drop", drop.t, vehicle=drop.vehicle_id, reason=drop.reason, action=drop.action)
 
+    def strangers(self, reports: Sequence[dict[str, Any]]) -> None:
+        """System ids a shared link carries that the mission does not put there (never
+        flown): ``unknown_system`` with link, system_id, component_id, messages, first."""
+        for fields in reports:
+            self.event("unknown_system", **fields)
+            if fields["first"]:
+                self.message = (
+                    f"unknown system {fields['system_id']} on link {fields['link']} (ignored)"
+                )
+
     def envelope(self, t: float, events: Sequence[dict[str, Any]]) -> None:
         for fields in events:
             self.write("envelope", t, **fields)

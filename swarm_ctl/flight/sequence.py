@@ -364,8 +364,10 @@ class Flight:
     # -- what people see ----------------------------------------------------------------
 
     async def _monitor(self) -> None:
-        """Snapshots to the viewers and log flushing, off the setpoint path."""
+        """Snapshots to the viewers, unknown system ids and log flushing, off the
+        setpoint path."""
         while True:
+            self.journal.strangers(self.swarm.stranger_reports())
             self._publish_snapshot()
             self.log.flush()
             await asyncio.sleep(1.0 / SNAPSHOT_RATE)

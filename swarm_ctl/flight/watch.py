@@ -69,6 +69,8 @@ EVENT_KINDS = {
     "battery": "state critical or ok, remaining (fraction, None if unknown)",
     "text": "severity (MAV_SEVERITY name), text: a STATUSTEXT of the vehicle",
     "foreign": "system_id heard on the vehicle's link, expected (its system id)",
+    "unknown_system": "link, system_id, component_id, messages, first: a system id a "
+    "shared link carries that the mission does not put on it (not watched)",
 }
 
 
@@ -122,11 +124,26 @@ def watch_links(
     if urls:
         if len(urls) != n:
             raise LinkError(f"{len(urls)} links given, the mission has {n} vehicles (one each)")
-        return [parse_link(url) for url in urls]
+        links = [parse_link(url) for url in urls]
+        _unique_on_each_link(links, mission)
+        return links
     given = mission.links()
     if all(url is not None for url in given):
         return [parse_link(url) for url in given if url is not None]
     return [default_link(i, base_port) for i in range(n)]
+
+
+def _unique_on_each_link(links: Sequence[Link], mission: Mission) -> None:
+    """A link given to several vehicles carries them all: their system ids must differ."""
+    owners: dict[tuple[Link, int], int] = {}
+    ids = mission.vehicle_ids()
+    for i, (link, system_id) in enumerate(zip(links, mission.system_ids(), strict=True)):
+        owner = owners.setdefault((link, system_id), i)
+        if owner != i:
+            raise LinkError(
+                f"--link {link} is given to vehicles {ids[owner]} and {ids[i]}, which both "
+                f"have system id {system_id}: nothing could tell them apart on one link"
+            )
 
 
 async def watch(
@@ -443,6 +460,7 @@ class _Session:
 
     def _tick(self, t: float) -> None:
         """Notices first (a vehicle is heard before it leads), then the law."""
+        self.journal.strangers(self.swarm.stranger_reports())
         for notice in self.notices.update(self.fleet, t, self.link_timeout):
             vehicle = self.ids[notice.row]
             self.journal.event(notice.kind, vehicle=vehicle, **notice.fields)

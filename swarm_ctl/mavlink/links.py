@@ -43,9 +43,22 @@ class Link:
 SITL_BASE_PORT = 14540
 
 
+#: The last PX4 SITL instance with an API port of its own: ``px4-rc.mavlink``
+#: (ROMFS/px4fmu_common/init.d-posix) sends instance i to 14540 + i and every instance
+#: past 9 to 14549 as well, one port for all of them, told apart by system id.
+PX4_LAST_OWN_PORT = 9
+
+
 def default_link(index: int, base_port: int = SITL_BASE_PORT) -> Link:
-    """PX4 SITL's scheme: vehicle i sends its API link to 127.0.0.1:(base_port + i)."""
+    """One port per vehicle: vehicle i sends its API link to 127.0.0.1:(base_port + i)
+    (PX4 SITL's scheme up to instance 9, the bundled stub's for any number)."""
     return Link("udpin", "0.0.0.0", base_port + index)
+
+
+def px4_sitl_link(index: int, base_port: int = SITL_BASE_PORT) -> Link:
+    """PX4 SITL's own scheme: instance i sends to base_port + i, and from instance 9 on
+    every instance sends to base_port + 9 (14549), a link they share."""
+    return Link("udpin", "0.0.0.0", base_port + min(index, PX4_LAST_OWN_PORT))
 
 
 def _host_port(rest: str, url: str) -> tuple[str, int]:
