@@ -13,7 +13,12 @@ it asserts nothing. Two measurements, both in real time (stub speed 1):
    CPU share and resident memory. The stub runs in its own process on the other core
    with its light rate profile (20 Hz position), so the controller is what is measured.
 
-Usage: ``python benchmarks/bench_fly.py [--sizes 9,100,500,1000] [--seconds 20]``
+``--shared``: every vehicle on one UDP port instead of a port each (``vehicles.link``,
+the stub's ``--shared-port``, as a radio, a router or PX4 SITL's 14549 carry them), so
+one socket and one parse path serve the whole swarm; at most 255 vehicles (one system
+id each on the link).
+
+Usage: ``python benchmarks/bench_fly.py [--sizes 9,100,500,1000] [--seconds 20] [--shared]``
 """
 
 from __future__ import annotations
@@ -36,7 +41,7 @@ from swarm_ctl.clock import VehicleClock
 from swarm_ctl.flight.embedded_stub import EmbeddedStub, StubOptions
 from swarm_ctl.flight.journal import Phase
 from swarm_ctl.flight.sequence import Flight
-from swarm_ctl.mavlink.links import default_link
+from swarm_ctl.mavlink.links import default_link, parse_link
 from swarm_ctl.mavlink.swarm import Swarm
 from swarm_ctl.mission import load_mission
 from swarm_ctl.record.flight_log import FlightLog
@@ -79,15 +84,20 @@ def timed_tick(flight: Flight, swarm: ProbedSwarm) -> None:
     flight._formation_tick = tick  # type: ignore[method-assign]
 
 
-def mission_file(n: int, tmp: Path) -> Path:
+BASE_PORT = 24000
+
+
+def mission_file(n: int, tmp: Path, shared: bool = False) -> Path:
     """``n`` vehicles on a grid, a centred line flying east, lean telemetry.
 
     Past 255 vehicles MAVLink system ids repeat (one link per vehicle), as the stub
-    numbers them."""
+    numbers them; ``shared``: all on one link, udpin on BASE_PORT."""
     side = math.ceil(math.sqrt(n))
+    link = {"link": f"udpin://127.0.0.1:{BASE_PORT}"} if shared else {}
     data = {
         "name": f"bench{n}",
         "vehicles": {
+            **link,
             "list": [
                 {
                     "id": i + 1,
@@ -95,7 +105,7 @@ def mission_file(n: int, tmp: Path) -> Path:
                     "start": [12.0 * (i % side), 12.0 * (i // side)],
                 }
                 for i in range(n)
-            ]
+            ],
         },
         "formation": {"shape": "centred", "spacing": 10.0, "angle": "90deg"},
         "target": {"position": [5000.0, 0.0], "approach_angle": "0deg", "reach_radius": 10.0},
@@ -115,19 +125,27 @@ def mission_file(n: int, tmp: Path) -> Path:
 
 
 async def run(
-    n: int, seconds: float, tmp: Path, viewers: Sequence[Viewer] = ()
+    n: int, seconds: float, tmp: Path, viewers: Sequence[Viewer] = (), shared: bool = False
 ) -> dict[str, float]:
-    mission = load_mission(mission_file(n, tmp))
+    mission = load_mission(mission_file(n, tmp, shared))
     n = mission.vehicles.n
     stub = EmbeddedStub(
         mission,
         tmp / f"stub{n}",
-        StubOptions(speed=1.0, base_port=24000, extra_args=["--rates", "light"]),
+        StubOptions(
+            speed=1.0,
+            base_port=BASE_PORT,
+            shared_port=BASE_PORT if shared else None,
+            extra_args=["--rates", "light"],
+        ),
     )
     proc = psutil.Process(os.getpid())
     async with stub:
         clock = VehicleClock(1.0)
-        links = [default_link(i, 24000) for i in range(n)]
+        given = mission.links()
+        links = [
+            parse_link(url) if url else default_link(i, BASE_PORT) for i, url in enumerate(given)
+        ]
         home = (mission.home.lat, mission.home.lon, mission.home.alt)
         with FlightLog(tmp / f"log{n}") as log:
             swarm = ProbedSwarm(
@@ -201,9 +219,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="9,100,250,500")
     ap.add_argument("--seconds", type=float, default=15.0)
+    ap.add_argument("--shared", action="store_true", help="every vehicle on one UDP port")
     args = ap.parse_args()
     sizes = [int(s) for s in args.sizes.split(",")]
-    print(f"controller vs bundled stub, real time, 20 Hz control, {args.seconds:g} s each")
+    wiring = "one shared UDP port" if args.shared else "a UDP port per vehicle"
+    print(
+        f"controller vs bundled stub, real time, 20 Hz control, {args.seconds:g} s each, {wiring}"
+    )
     print("baseline: a sample waits on average half a tick (25 ms) for the next 20 Hz tick,")
     print("          and telemetry at 20 Hz is itself up to 50 ms old when a tick fires")
     header = (
@@ -215,7 +237,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as d:
         for n in sizes:
             try:
-                r = asyncio.run(run(n, args.seconds, Path(d)))
+                r = asyncio.run(run(n, args.seconds, Path(d), shared=args.shared))
             except RuntimeError as exc:  # the swarm never got airborne: that is a figure too
                 print(f"{n:>5} did not reach the formation phase: {exc}", flush=True)
                 continue

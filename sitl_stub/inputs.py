@@ -30,6 +30,7 @@ class Inputs:
     last_setpoint: float = -math.inf
     setpoint: Setpoint | None = None
     setpoints_dropped: int = 0
+    setpoints_accepted: int = 0
 
     def gcs_heartbeat(self, now: float) -> None:
         self.last_gcs = now
@@ -45,6 +46,7 @@ class Inputs:
             return False
         self.last_setpoint = now
         self.setpoint = parsed
+        self.setpoints_accepted += 1
         return True
 
     def offboard_signal(self, now: float) -> bool:

@@ -12,6 +12,7 @@ Schema (distances in metres, times in simulated seconds)::
       local_ned [n, e, d], velocity_ned   vehicle frame (origin = its start)
       armed, mode ("OFFBOARD", "AUTO.LOITER", ...), killed, battery (0..1)
       setpoints_dropped                   setpoints that failed PX4's rules
+      setpoints_accepted                  valid setpoints (each a proof of life)
       log [{t, event}]                    modes, arming, failsafes, faults
     collisions[]: {kind "vehicle"|"obstacle", a sysid, b sysid|obstacle index,
                    t_start, t_end (null while in contact), min_distance}
@@ -66,6 +67,7 @@ def vehicles(stub: Stub) -> list[dict[str, Any]]:
                 "killed": bool(stub.link_faults.killed[i]),
                 "battery": round(vehicle.battery.charge, 4),
                 "setpoints_dropped": vehicle.setpoints_dropped,
+                "setpoints_accepted": vehicle.setpoints_accepted,
                 "log": [{"t": entry.t, "event": entry.event} for entry in vehicle.log],
             }
         )

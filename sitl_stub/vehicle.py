@@ -114,6 +114,10 @@ class Vehicle:
         return self.commander.inputs.setpoints_dropped
 
     @property
+    def setpoints_accepted(self) -> int:
+        return self.commander.inputs.setpoints_accepted
+
+    @property
     def battery(self) -> Battery:
         return self.commander.battery
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import yaml
 
@@ -54,6 +54,7 @@ async def fly_file(
     stub_args: list[str] | None = None,
     viewers: Sequence[Viewer] = (),
     operator: OperatorChannel | None = None,
+    sitl: Literal["stub", "px4"] | None = None,
 ) -> FlyOutcome:
     mission = load_mission(path)
     opts = FlyOptions(
@@ -64,6 +65,7 @@ async def fly_file(
         live=False,
         viewers=viewers,
         operator=operator,
+        sitl=sitl,
     )
     return await fly(mission, path, opts)
 
