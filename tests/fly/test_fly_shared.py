@@ -16,12 +16,14 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
+from jsonschema import Draft202012Validator
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.flight.fly import FlyOutcome
 from swarm_ctl.mavlink.swarm import STRANGER_REPORT_PERIOD
 from swarm_ctl.mission import load_mission
+from swarm_ctl.view import serialize
 from tests.fly.conftest import LEAN_RATES, ROOT, fly_file, lean, next_base, variant
 from tests.mavlink.conftest import ScriptedPeer, open_peer, px4_heartbeat
 
@@ -100,6 +102,10 @@ def test_the_intruder_is_reported_and_never_flown(shared_flight: tuple) -> None:
     assert len(unknown) <= 1 + outcome.result.t_end / STRANGER_REPORT_PERIOD
     assert unknown[-1]["messages"] > 10 * len(unknown)  # far fewer events than datagrams
     assert intruder.received.empty() and intruder.addr is None  # nothing was ever sent to it
+    validator = Draft202012Validator(serialize.schema("event"))
+    for e in unknown:  # what a dashboard or MQTT subscriber gets: the schema's event
+        fields = {k: v for k, v in e.items() if k not in ("t", "wall", "kind")}
+        validator.validate(serialize.event("unknown_system", e["t"], fields))
     mlog = mavutil.mavlink_connection(str(log / "flight.tlog"))
     from_intruder = 0
     setpoint_targets: set[int] = set()

@@ -147,6 +147,7 @@
       case 'abort': return `abort: ${e.reason}${then(e.action)}`;
       case 'operator': return `operator: ${e.action} all${then(e.then)}` + (e.error ? ` (${e.error})` : '');
       case 'envelope': return envelopeText(e);
+      case 'unknown_system': return `unknown system ${e.system_id} on ${e.link}, not flown (${e.messages} messages)`;
       default: return fieldsText(e, []);
     }
   }
