@@ -227,3 +227,71 @@ def test_large_swarms_reuse_system_ids(tmp_path: Path) -> None:
     assert "vehicles.list.0" in line and "give system_id" in line
     listed["vehicles"]["list"][0]["system_id"] = 45
     assert load_mission(write(tmp_path, listed)).system_ids() == [45]
+
+
+def _listed(*entries: dict[str, object], link: str | None = None) -> dict[str, object]:
+    """BASE with these vehicles listed (and ``vehicles.link``)."""
+    vehicles: dict[str, object] = {"list": list(entries)}
+    if link is not None:
+        vehicles["link"] = link
+    return {**BASE, "vehicles": vehicles}
+
+
+SHARED = "udpin://0.0.0.0:14549"
+
+
+def test_vehicles_link_is_every_vehicles_link_unless_it_has_its_own(tmp_path: Path) -> None:
+    counted = {**BASE, "vehicles": {**BASE["vehicles"], "link": SHARED}}  # type: ignore[dict-item]
+    assert load_mission(write(tmp_path, counted)).links() == [SHARED] * 3
+    own = "udpin://0.0.0.0:14540"
+    data = _listed(
+        {"id": 1, "start": [0, 0], "link": own}, {"id": 2, "start": [10, 0]}, link=SHARED
+    )
+    assert load_mission(write(tmp_path, data)).links() == [own, SHARED]
+    (line,) = problems(tmp_path, _listed({"id": 1, "start": [0, 0]}, link="udp://x:1"))
+    assert line.endswith(
+        "vehicles.link: link 'udp://x:1': unknown scheme 'udp' (udpin, udpout, tcp, serial)"
+    )
+
+
+def test_system_ids_are_unique_on_a_link(tmp_path: Path) -> None:
+    """Vehicles on one link are told apart by system id: a repeated one names the
+    entry and its field; across links ids may repeat."""
+    data = _listed(
+        {"id": 1, "start": [0, 0]},
+        {"id": 2, "start": [10, 0]},
+        {"id": 3, "start": [20, 0], "system_id": 2},
+        link=SHARED,
+    )
+    (line,) = problems(tmp_path, data)
+    assert line == (
+        f"{tmp_path / 'm.yaml'}: vehicles.list.2.system_id: system id 2 is vehicle 2's too, "
+        f"on the same link {SHARED}: system ids must be unique on a link"
+    )
+    data["vehicles"]["list"][2]["link"] = "udpin://0.0.0.0:14540"  # type: ignore[index]
+    assert load_mission(write(tmp_path, data)).system_ids() == [1, 2, 2]
+    many = {**BASE, "vehicles": {"count": 256, "link": SHARED,
+                                 "start_region": {"x": [0, 400], "y": [0, 400]}}}  # fmt: skip
+    (line,) = problems(tmp_path, many)
+    assert (
+        "vehicles.count: 256 vehicles on one link (vehicles.link) need as many system ids" in line
+    )
+
+
+def test_one_port_is_one_link(tmp_path: Path) -> None:
+    """Two spellings of one socket would each try to bind it: write the same URL."""
+    data = _listed(
+        {"id": 1, "start": [0, 0], "link": SHARED},
+        {"id": 2, "start": [10, 0], "link": "udpin://127.0.0.1:14549"},
+    )
+    (line,) = problems(tmp_path, data)
+    assert "vehicles.list.1.link: udpin://127.0.0.1:14549 binds port 14549" in line
+    data["vehicles"]["list"][0]["link"] = "udpin://10.0.0.1:14549"  # type: ignore[index]
+    data["vehicles"]["list"][1]["link"] = "udpin://10.0.1.1:14549"  # type: ignore[index]
+    assert len(set(load_mission(write(tmp_path, data)).links())) == 2  # two interfaces
+
+
+def test_some_links_and_no_shared_one_is_refused(tmp_path: Path) -> None:
+    data = _listed({"id": 1, "start": [0, 0], "link": SHARED}, {"id": 2, "start": [10, 0]})
+    (line,) = problems(tmp_path, data)
+    assert "give a link for every vehicle" in line and "vehicles.link" in line

@@ -19,12 +19,13 @@ import time
 from pathlib import Path
 
 from swarm_ctl.mavlink.geo import MapProjection
-from swarm_ctl.mavlink.links import SITL_BASE_PORT, Link, default_link
+from swarm_ctl.mavlink.links import SITL_BASE_PORT, Link, px4_sitl_link
 from swarm_ctl.mission import Mission
 
 TARBALL = "px4_sitl_sih.tar.gz"
 BUNDLE_ENV = "SWARM_CTL_PX4_BUNDLE"
-#: PX4's px4-rc.mavlink sends instance 10 and above to 14549: one port, many vehicles
+#: Instances 9 and above share 14549 (px4-rc.mavlink), which the controller serves; more
+#: than ten have not been flown against real PX4 here
 MAX_VEHICLES = 10
 READY_TIMEOUT = 30.0  # wall s for every instance's startup script
 STOP_GRACE = 10.0  # wall s between SIGTERM and SIGKILL
@@ -58,8 +59,8 @@ def instance_homes(mission: Mission) -> list[tuple[float, float, float]]:
 
 
 def px4_links(mission: Mission) -> list[Link]:
-    """PX4 SITL's API links: instance i sends to 127.0.0.1:14540+i."""
-    return [default_link(i, SITL_BASE_PORT) for i in range(mission.vehicles.n)]
+    """PX4 SITL's API links: instance i sends to 127.0.0.1:14540+i (14549 past 9)."""
+    return [px4_sitl_link(i, SITL_BASE_PORT) for i in range(mission.vehicles.n)]
 
 
 def check_mission(mission: Mission) -> None:
@@ -67,8 +68,8 @@ def check_mission(mission: Mission) -> None:
     n = mission.vehicles.n
     if n > MAX_VEHICLES:
         raise Px4Error(
-            f"PX4 SITL flies at most {MAX_VEHICLES} vehicles here (PX4 sends instance 10 and "
-            f"above to one port, 14549); the mission has {n}"
+            f"PX4 SITL flies at most {MAX_VEHICLES} vehicles here (more, which share PX4's "
+            f"port 14549, have not been flown against real PX4 yet); the mission has {n}"
         )
     if list(mission.system_ids()) != list(range(1, n + 1)):
         raise Px4Error("PX4 SITL instance i has system id i+1: the mission's ids must be 1..n")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 import math
 import os
@@ -20,9 +21,11 @@ from sitl_stub.collisions import CollisionMonitor
 from sitl_stub.geo import PX4_DEFAULT_HOME, MissionFrame
 from sitl_stub.mission_file import Circle, MissionError, Polyline, load, sample_starts
 from sitl_stub.modes import Mode
+from sitl_stub.wire import parse_datagram
 from tests.stub.conftest import (
     ACCEPTED,
     VEL_MASK,
+    Gcs,
     free_base_port,
     open_gcs,
     set_mode,
@@ -215,6 +218,78 @@ async def test_many_ports_past_nine(base_port: int) -> None:
         assert hb._src == (12, 1)
         await until(lambda: stub.sim_time > 0.1)
         gcs.close()
+
+
+class Listener(asyncio.DatagramProtocol):
+    """Who sends to one port: system id → the source addresses it came from."""
+
+    def __init__(self) -> None:
+        self.senders: dict[int, set[tuple[str, int]]] = {}
+
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+        for inc in parse_datagram(data):
+            self.senders.setdefault(inc.src_sys, set()).add((addr[0], addr[1]))
+
+
+async def _listen(port: int) -> tuple[asyncio.DatagramTransport, Listener]:
+    loop = asyncio.get_running_loop()
+    return await loop.create_datagram_endpoint(Listener, local_addr=("127.0.0.1", port))
+
+
+async def test_px4_ports_put_every_vehicle_past_nine_on_base_plus_nine() -> None:
+    """PX4 SITL's scheme (px4-rc.mavlink): vehicle i on base + i up to i = 9, then
+    every vehicle on base + 9, each from its own socket."""
+    base = free_base_port(10)
+    async with Stub(StubConfig(vehicles=12, base_port=base, px4_ports=True, speed=1.0)) as stub:
+        ears = [await _listen(base + k) for k in (8, 9)]
+        await until(lambda: len(ears[1][1].senders) == 3 and bool(ears[0][1].senders))
+        assert set(ears[0][1].senders) == {9}
+        shared = ears[1][1].senders
+        assert set(shared) == {10, 11, 12}
+        ports = [stub.local_ports[i] for i in (9, 10, 11)]
+        assert [shared[s] for s in (10, 11, 12)] == [{("127.0.0.1", p)} for p in ports]
+        truth = stub.truth()["vehicles"]
+        assert [v["target_port"] for v in truth] == [base + i for i in range(9)] + [base + 9] * 3
+        for transport, _ in ears:
+            transport.close()
+
+
+async def test_shared_port_sends_every_vehicle_to_one_port_and_each_latches_its_partner() -> None:
+    """``--shared-port``: all vehicles on one port; a ground station there answering
+    vehicle 2 from another socket becomes vehicle 2's partner only."""
+    port = free_base_port(1)
+    async with Stub(StubConfig(vehicles=3, shared_port=port, speed=2.0)) as stub:
+        transport, ear = await _listen(port)
+        await until(lambda: set(ear.senders) == {1, 2, 3})
+        gcs = Gcs()
+        gcs.peer = next(iter(ear.senders[2]))
+        loop = asyncio.get_running_loop()
+        reply, _ = await loop.create_datagram_endpoint(lambda: gcs, local_addr=("127.0.0.1", 0))
+        gcs.heartbeat()
+        await until(lambda: stub.links.latched[1])
+        partners = [v["partner"] for v in stub.truth()["vehicles"]]
+        assert partners[1] == ["127.0.0.1", reply.get_extra_info("sockname")[1]]
+        assert partners[0] == partners[2] == ["127.0.0.1", port]  # still the shared port
+        reply.close()
+        transport.close()
+
+
+def test_cli_wiring_flags() -> None:
+    from sitl_stub.cli import _parser, config_from_args
+
+    shared = config_from_args(_parser().parse_args(["--vehicles", "3", "--shared-port", "14550"]))
+    assert (shared.shared_port, shared.px4_ports) == (14550, False)
+    px4 = config_from_args(_parser().parse_args(["--vehicles", "12", "--px4-ports"]))
+    assert (px4.shared_port, px4.px4_ports, px4.base_port) == (None, True, 14540)
+    both = subprocess.run(
+        [sys.executable, "-m", "sitl_stub", "--vehicles", "2", "--shared-port", "1", "--px4-ports"],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+    )
+    assert both.returncode != 0 and "not allowed with argument" in both.stderr
+    with pytest.raises(SystemExit, match="--shared-port must be a port number"):
+        config_from_args(_parser().parse_args(["--vehicles", "3", "--shared-port", "0"]))
 
 
 def test_cli_arguments_build_the_config(tmp_path: Path) -> None:
