@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+import yaml
 from mavsdk.asyncio import ComponentType, Configuration, ForwardingOption, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
@@ -37,9 +38,10 @@ from swarm_ctl.flight.watch import FleetNotices, WatchOptions, watch, watch_link
 from swarm_ctl.mavlink.fleet import FleetState
 from swarm_ctl.mavlink.gcs import GCS_SYSTEM_ID
 from swarm_ctl.mavlink.links import LinkError, parse_link
-from swarm_ctl.mission import Mission
+from swarm_ctl.mission import Mission, load_mission
 from swarm_ctl.record.flight_log import EVENTS, TLOG
 from tests.flight.conftest import (
+    ROOT,
     VehicleState,
     Watched,
     fake_vehicles,
@@ -133,6 +135,59 @@ async def test_watch_sees_the_stub_vehicles_on_the_ground_and_sends_nothing(
     assert report is not None
     assert report["datagrams"]["in"] == 0  # the stub heard nothing from watch
     assert all(v["log"] == [{"t": 0.0, "event": "boot AUTO.LOITER"}] for v in report["vehicles"])
+
+
+@pytest.mark.slow
+async def test_watch_over_one_shared_port(tmp_path: Path) -> None:
+    """The stub's vehicles all on one port (a radio, a router): the same --link for
+    every vehicle is one link, each vehicle is told apart by system id and placed, and
+    the watch's heartbeat goes once a second to each of their addresses and nowhere else."""
+    mission = line_formation(N)
+    port = free_base_port(1)
+    url = f"udpin://127.0.0.1:{port}"
+    links = watch_links(mission, [url] * N)
+    options = StubOptions(speed=SPEED, shared_port=port)
+    async with (
+        EmbeddedStub(mission, tmp_path / "stub", options) as process,
+        watching(mission, links, clock_speed=SPEED, log_dir=tmp_path / "watch") as run,
+    ):
+        # placed, and two heartbeat periods (vehicle time) since it could first answer
+        await until(
+            lambda: located(run.viewer, N) and run.viewer.last().t > 3.0,
+            what="every vehicle placed",
+        )
+        outcome = await run.stop()
+        await process.stop()
+    assert outcome.heard == mission.vehicle_ids() and outcome.unlocated == []
+    starts = mission.start_positions()
+    for view, start in zip(run.viewer.last().vehicles, starts, strict=True):
+        assert (view.x, view.y) == pytest.approx(tuple(start), abs=0.3)
+    sent = sent_by_watch(tmp_path / "watch" / TLOG)
+    assert sent and {m.get_type() for m in sent} == {"HEARTBEAT"}
+    report = process.report()
+    assert report is not None
+    assert all(v["partner"] == ["127.0.0.1", port] for v in report["vehicles"])  # each heard it
+
+
+def test_one_link_for_two_vehicles_of_one_system_id_is_refused(tmp_path: Path) -> None:
+    """``--link`` may give several vehicles one link only if their system ids differ."""
+    data = yaml.safe_load((ROOT / "missions" / "line_formation.yaml").read_text())
+    data["vehicles"] = {
+        "list": [
+            {
+                "id": k,
+                "system_id": 7,
+                "start": [10.0 * k, 0.0],
+                "link": f"udpin://0.0.0.0:{1500 + k}",
+            }
+            for k in (1, 2)
+        ]
+    }
+    (tmp_path / "m.yaml").write_text(yaml.safe_dump(data))
+    mission = load_mission(tmp_path / "m.yaml")
+    url = "udpin://0.0.0.0:14550"
+    with pytest.raises(LinkError, match=f"--link {url} is given to vehicles 1 and 2, which both"):
+        watch_links(mission, [url, url])
 
 
 class Flier:
