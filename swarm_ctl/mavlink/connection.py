@@ -230,6 +230,11 @@ class MavConnection:
         return self.endpoint.send(msg, self.index)
 
     @property
+    def mav(self) -> Any:
+        """The link's pymavlink framer (shared with the link's other vehicles)."""
+        return self.endpoint.mav
+
+    @property
     def sent(self) -> int:
         """Messages sent on the link (all its vehicles' on a shared link)."""
         return self.endpoint.sent

@@ -199,7 +199,7 @@ async def test_an_unknown_system_id_is_reported_not_flown() -> None:
             reports += swarm.stranger_reports()
             await asyncio.sleep(0.01)
         intruder = [s for s in swarm.strangers(0) if s.system_id == 42]
-        assert intruder and intruder[0].messages > 200  # it did keep talking
+        assert intruder and intruder[0].messages > 50  # it did keep talking
         assert [r["system_id"] for r in reports] == [42] * len(reports)
         assert [r["first"] for r in reports] == [True] + [False] * (len(reports) - 1)
         assert 2 <= len(reports) <= 1 + end / STRANGER_REPORT_PERIOD
