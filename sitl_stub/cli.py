@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from . import telemetry
-from .faults import FaultPlan, parse_at
+from .faults import FaultPlan, parse_at, parse_charge
 from .geo import parse_home
 from .mission_file import MissionError, load
 from .server import Stub, StubConfig
@@ -82,6 +82,14 @@ def _parser() -> argparse.ArgumentParser:
         help="vehicle ID's battery fails at simulated time T",
     )
     parser.add_argument(
+        "--battery-charge",
+        action="append",
+        default=[],
+        type=parse_charge,
+        metavar="ID=FRACTION",
+        help="vehicle ID boots with its battery this full (0..1, default 1)",
+    )
+    parser.add_argument(
         "--tick",
         type=float,
         default=0.01,
@@ -122,10 +130,16 @@ def config_from_args(args: argparse.Namespace) -> StubConfig:
         raise SystemExit("sitl-stub: give --vehicles N or --mission FILE")
     try:
         rates = {telemetry.stream_id(name): hz for name, hz in _pairs(args.rate, "rate")}
-        faults = FaultPlan(args.drop, args.latency, list(args.kill), list(args.battery_fail))
+        faults = FaultPlan(
+            args.drop,
+            args.latency,
+            list(args.kill),
+            list(args.battery_fail),
+            list(args.battery_charge),
+        )
     except ValueError as exc:
         raise SystemExit(f"sitl-stub: {exc}") from exc
-    return StubConfig(
+    config = StubConfig(
         vehicles=args.vehicles,
         base_port=args.base_port,
         bind_base_port=args.bind_base_port,
@@ -139,6 +153,22 @@ def config_from_args(args: argparse.Namespace) -> StubConfig:
         faults=faults,
         tick=args.tick,
     )
+    _check_fault_ids(config)
+    return config
+
+
+def _check_fault_ids(config: StubConfig) -> None:
+    """Every fault names a vehicle the stub runs (else it would fail mid-run)."""
+    known = {start.sysid for start in config.starts()}
+    plan = config.faults
+    for flag, entries in (
+        ("--kill", plan.kills),
+        ("--battery-fail", plan.battery_fails),
+        ("--battery-charge", plan.charges),
+    ):
+        for sysid, _ in entries:
+            if sysid not in known:
+                raise SystemExit(f"sitl-stub: {flag}: no vehicle has system id {sysid}")
 
 
 async def run(config: StubConfig, report: Path | None, duration: float | None) -> int:

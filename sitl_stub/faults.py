@@ -1,6 +1,7 @@
 """Faults for tests: packet loss and latency on every link, a vehicle going silent, a failing
-battery. The same plan comes from the command line (``--drop``, ``--latency``,
-``--kill ID@T``, ``--battery-fail ID@T``) or from Python, and can be changed at run time.
+battery, a battery not fully charged at boot. The same plan comes from the command line
+(``--drop``, ``--latency``, ``--kill ID@T``, ``--battery-fail ID@T``,
+``--battery-charge ID=FRACTION``) or from Python, and can be changed at run time.
 """
 
 from __future__ import annotations
@@ -20,21 +21,35 @@ def parse_at(text: str) -> tuple[int, float]:
         raise ValueError(f"expected SYSID@SECONDS, got {text!r}") from exc
 
 
+def parse_charge(text: str) -> tuple[int, float]:
+    """``ID=FRACTION``: system id and the battery's charge at boot (0..1)."""
+    try:
+        sysid, charge = text.split("=")
+        return int(sysid), float(charge)
+    except ValueError as exc:
+        raise ValueError(f"expected SYSID=FRACTION, got {text!r}") from exc
+
+
 @dataclass
 class FaultPlan:
     """drop: probability a datagram is lost, each way; latency: wall seconds added each way;
-    kills / battery_fails: (system id, simulated time)."""
+    kills / battery_fails: (system id, simulated time); charges: (system id, charge 0..1
+    at boot) for batteries not full when the vehicle starts."""
 
     drop: float = 0.0
     latency: float = 0.0
     kills: list[tuple[int, float]] = field(default_factory=list)
     battery_fails: list[tuple[int, float]] = field(default_factory=list)
+    charges: list[tuple[int, float]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.drop <= 1.0:
             raise ValueError("drop must be a probability in [0, 1]")
         if self.latency < 0:
             raise ValueError("latency must be >= 0")
+        for sysid, charge in self.charges:
+            if not 0.0 <= charge <= 1.0:
+                raise ValueError(f"battery charge of {sysid} must be in [0, 1], got {charge:g}")
 
 
 class LinkFaults:

@@ -97,6 +97,8 @@ class Stub:
         self.roster = roster = Roster(config.starts(), config.origin_home())
         self.n = len(roster.starts)
         self.vehicles = [self._vehicle(sysid) for sysid in roster.sysids]
+        for sysid, charge in config.faults.charges:
+            self.vehicles[roster.index_of(sysid)].set_charge(charge)
         self.fleet = Fleet(self.n)
         self.snapshot: Snapshot = self.fleet.snapshot(0.0)
         rates = telemetry.PROFILES[config.rates] if isinstance(config.rates, str) else config.rates

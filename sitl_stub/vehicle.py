@@ -49,6 +49,10 @@ class Vehicle:
         """Add an outside event (a fault) to the flight log."""
         self.flight_log.add(t, event)
 
+    def set_charge(self, charge: float) -> None:
+        """Fault injection: the battery holds ``charge`` (0..1), as a pack put in half full."""
+        self.commander.battery.charge = charge
+
     def fail_battery(self) -> None:
         """Fault injection: the battery reports failure and collapses to empty."""
         self.commander.battery.fail()

@@ -28,11 +28,14 @@ from swarm_ctl.mavlink.links import SITL_BASE_PORT
 from swarm_ctl.mission import Mission, MissionError, load_mission
 
 if TYPE_CHECKING:
+    from swarm_ctl.flight.fly import FlyOptions
     from swarm_ctl.view.mqtt import BrokerUrl
     from swarm_ctl.view.serialize import Mode
     from swarm_ctl.view.viewer import Viewer
 
 EXIT_BAD_INPUT = 2
+#: ``check`` found a vehicle not ready, or ``fly`` refused to start (nothing armed)
+EXIT_NOT_READY = 3
 
 
 def _announce_compile() -> None:
@@ -177,44 +180,130 @@ def _dashboard(
     return [board]
 
 
+def vehicle_options(f: Callable[..., Any]) -> Callable[..., Any]:
+    """Where the vehicles are when the mission names no links: the bundled stub (its
+    speed, ports and fault injection) or PX4 SITL; fly and check take them alike."""
+    for option in reversed(
+        (
+            click.option(
+                "--sitl-speed",
+                type=click.FloatRange(min=0.1, max=100.0),
+                default=1.0,
+                show_default=True,
+                help="Run the bundled stub this many times faster than real time.",
+            ),
+            click.option(
+                "--base-port",
+                type=click.IntRange(1024, 65000),
+                default=SITL_BASE_PORT,
+                show_default=True,
+            ),
+            click.option(
+                "--sitl-arg",
+                "stub_args",
+                multiple=True,
+                help="Extra argument for the bundled stub, e.g. --sitl-arg=--kill=3@40 "
+                "(repeatable).",
+            ),
+            click.option(
+                "--sitl",
+                type=click.Choice(["stub", "px4"]),
+                default="stub",
+                show_default=True,
+                help="What flies a mission that names no links: the bundled stub or real "
+                "PX4 SITL (SIH).",
+            ),
+            click.option(
+                "--px4-bundle",
+                type=click.Path(file_okay=False),
+                default=None,
+                help="PX4 SITL bundle folder holding px4_sitl_sih.tar.gz (default: "
+                "$SWARM_CTL_PX4_BUNDLE).",
+            ),
+        )
+    ):
+        f = option(f)
+    return f
+
+
+def _log_option(command: str, what: str) -> Callable[..., Any]:
+    return click.option(
+        "--log",
+        "log_dir",
+        type=click.Path(file_okay=False),
+        default=None,
+        help=f"{what} directory (default: runs/{command}/<mission name>-<time>).",
+    )
+
+
+def _log_dir(given: str | None, command: str, mission: Mission) -> Path:
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    return Path(given) if given else Path("runs") / command / f"{mission.name}-{stamp}"
+
+
+def _fly_options(
+    out: Path,
+    sitl_speed: float,
+    base_port: int,
+    stub_args: tuple[str, ...],
+    sitl: str,
+    px4_bundle: str | None,
+    **rest: Any,
+) -> FlyOptions:
+    """The vehicle options as ``fly`` and ``check`` both hand them on."""
+    from swarm_ctl.flight.fly import FlyOptions
+
+    return FlyOptions(
+        log_dir=out,
+        sitl_speed=sitl_speed,
+        base_port=base_port,
+        stub_args=list(stub_args),
+        sitl="px4" if sitl == "px4" else "stub",
+        px4_bundle=Path(px4_bundle) if px4_bundle else None,
+        **rest,
+    )
+
+
 @main.command()
 @click.argument("mission", type=click.Path(dir_okay=False))
-@click.option(
-    "--log",
-    "log_dir",
-    type=click.Path(file_okay=False),
-    default=None,
-    help="Flight log directory (default: runs/fly/<mission name>-<time>).",
-)
-@click.option(
-    "--sitl-speed",
-    type=click.FloatRange(min=0.1, max=100.0),
-    default=1.0,
-    show_default=True,
-    help="Run the bundled stub this many times faster than real time.",
-)
-@click.option(
-    "--base-port", type=click.IntRange(1024, 65000), default=SITL_BASE_PORT, show_default=True
-)
-@click.option(
-    "--sitl-arg",
-    "stub_args",
-    multiple=True,
-    help="Extra argument for the bundled stub, e.g. --sitl-arg=--kill=3@40 (repeatable).",
-)
-@click.option(
-    "--sitl",
-    type=click.Choice(["stub", "px4"]),
-    default="stub",
-    show_default=True,
-    help="What flies a mission that names no links: the bundled stub or real PX4 SITL (SIH).",
-)
-@click.option(
-    "--px4-bundle",
-    type=click.Path(file_okay=False),
-    default=None,
-    help="PX4 SITL bundle folder holding px4_sitl_sih.tar.gz (default: $SWARM_CTL_PX4_BUNDLE).",
-)
+@_log_option("check", "Check log (tlog, check.json, the stub's files)")
+@vehicle_options
+def check(
+    mission: str,
+    log_dir: str | None,
+    sitl_speed: float,
+    base_port: int,
+    stub_args: tuple[str, ...],
+    sitl: str,
+    px4_bundle: str | None,
+) -> None:
+    """Check MISSION's vehicles before a flight, arming nothing: exit 0 when every one is
+    ready, 3 with the reasons when not (1: the stub or PX4 did not start)."""
+    from swarm_ctl.flight.embedded_stub import StubError
+    from swarm_ctl.flight.fly import check as check_mission
+    from swarm_ctl.flight.px4_sitl import Px4Error
+
+    loaded = _load_or_exit(mission)
+    out = _log_dir(log_dir, "check", loaded)
+    opts = _fly_options(out, sitl_speed, base_port, stub_args, sitl, px4_bundle, live=False)
+    try:
+        outcome = asyncio.run(check_mission(loaded, Path(mission), opts))
+    except (StubError, Px4Error, OSError) as exc:
+        click.echo(f"{mission}: {exc}", err=True)
+        sys.exit(1)
+    report = outcome.report
+    click.echo(report.table())
+    if report.ready:
+        click.echo(f"mission {loaded.name}: READY, {report.summary()} (log in {out})")
+        return
+    click.echo(f"mission {loaded.name}: NOT READY, {report.summary()} (log in {out})", err=True)
+    sys.exit(EXIT_NOT_READY)
+
+
+@main.command()
+@click.argument("mission", type=click.Path(dir_okay=False))
+@_log_option("fly", "Flight log")
+@vehicle_options
 @no_live_option
 @dashboard_options
 @mqtt_options
@@ -232,9 +321,9 @@ def fly(
     mqtt_url: str | None,
     mqtt_ca: str | None,
 ) -> None:
-    """Fly MISSION over MAVLink: the bundled stub unless the mission names links."""
+    """Fly MISSION over MAVLink: the bundled stub unless the mission names links. The
+    pre-flight check runs first; with too few vehicles ready nothing arms (exit 3)."""
     from swarm_ctl.flight.embedded_stub import StubError
-    from swarm_ctl.flight.fly import FlyOptions
     from swarm_ctl.flight.fly import fly as fly_mission
     from swarm_ctl.flight.operator import OperatorChannel
     from swarm_ctl.flight.px4_sitl import Px4Error
@@ -243,17 +332,16 @@ def fly(
     loaded = _load_or_exit(mission)
     broker = _broker(mqtt_url or loaded.telemetry.mqtt, mqtt_ca)
     _announce_compile()
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    out = Path(log_dir) if log_dir else Path("runs") / "fly" / f"{loaded.name}-{stamp}"
+    out = _log_dir(log_dir, "fly", loaded)
     operator, relay = OperatorChannel(), EventRelay()
     scene = serialize.scene(loaded, "fly", commands_allowed=True)
-    opts = FlyOptions(
-        log_dir=out,
-        sitl_speed=sitl_speed,
-        base_port=base_port,
-        stub_args=list(stub_args),
-        sitl="px4" if sitl == "px4" else "stub",
-        px4_bundle=Path(px4_bundle) if px4_bundle else None,
+    opts = _fly_options(
+        out,
+        sitl_speed,
+        base_port,
+        stub_args,
+        sitl,
+        px4_bundle,
         live=not no_live,
         viewers=_dashboard(dashboard_at, token_file, scene, operator.command)
         + _publisher(broker, loaded, "fly", relay),
@@ -266,6 +354,15 @@ def fly(
         click.echo(f"{mission}: {exc}", err=True)
         sys.exit(1)
     result = outcome.result
+    checked = result.preflight
+    if checked is not None and not checked.ready:  # refused, or flown without some
+        click.echo(checked.table(), err=True)
+    if result.not_ready:
+        click.echo(
+            f"mission {loaded.name}: NOT READY, nothing armed: {result.reason} (log in {out})",
+            err=True,
+        )
+        sys.exit(EXIT_NOT_READY)
     if result.ok:
         click.echo(f"mission {loaded.name}: done, log in {out}")
         return

@@ -274,6 +274,9 @@ class FlightSettings(_Model):
     0 = off) with MAV_CMD_SET_MESSAGE_INTERVAL, as a swarm GCS must on a shared radio.
     ``px4_params`` are set on every vehicle before arming (PARAM_SET, verified), e.g.
     MPC_XY_VEL_MAX and MPC_ACC_HOR_MAX so the vehicles can follow ``limits``.
+    The pre-flight check (``swarm-ctl check``, and ``fly`` before arming) wants every
+    battery at ``min_battery`` (remaining fraction) or more and every vehicle standing
+    within ``start_tolerance`` metres of its start position (docs/preflight.md).
     """
 
     altitude: Positive = 10.0
@@ -288,6 +291,8 @@ class FlightSettings(_Model):
     min_separation: Positive | None = None
     max_climb: Positive = 3.0
     connect_timeout: Positive = 30.0
+    min_battery: Annotated[float, Field(ge=0, le=1)] = 0.8
+    start_tolerance: Positive = 5.0
     timeout: Positive = 600.0
     telemetry_rates: dict[str, NonNegative] = {}
     px4_params: dict[Annotated[str, Field(pattern=r"^[A-Z0-9_]{1,16}$")], float] = {}

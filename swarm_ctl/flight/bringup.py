@@ -1,14 +1,17 @@
-"""Pre-flight for one vehicle: link and identity, health, offboard, arming.
+"""Bring-up of one vehicle: link and identity, what it reports, parameters, offboard, arming.
 
 Each step has a deadline in vehicle time and says in one sentence why it failed, so
 ``swarm-ctl fly`` can tell the operator "vehicle 3 refused arming: Arming denied:
-no offboard signal" rather than hang. The order is PX4's: stream setpoints first
-(offboard proof of life), then switch to OFFBOARD, then arm.
+no offboard signal" rather than hang. Whether a vehicle may take off at all is the
+pre-flight check's (:mod:`swarm_ctl.flight.check`), which asks through these steps.
+The order is PX4's: stream setpoints first (offboard proof of life), then switch to
+OFFBOARD, then arm.
 """
 
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
@@ -19,7 +22,6 @@ from swarm_ctl.mavlink.swarm import Swarm
 
 POLL = 0.05  # vehicle seconds between looks at the telemetry
 FOREIGN_WAIT = 3.0  # vehicle seconds of hearing only another system id before giving up
-PREARM_WAIT = 3.0  # vehicle seconds to wait for SYS_STATUS's pre-arm bit before trying
 
 
 class BringUpError(Exception):
@@ -31,9 +33,8 @@ class BringUpError(Exception):
         self.reason = reason
 
 
-async def _until(swarm: Swarm, condition: object, timeout: float) -> bool:
+async def until(swarm: Swarm, condition: Callable[[], bool], timeout: float) -> bool:
     """Poll ``condition()`` on telemetry until true or ``timeout`` vehicle seconds pass."""
-    assert callable(condition)
     deadline = swarm.clock.now() + timeout
     while not condition():
         if swarm.clock.now() > deadline:
@@ -53,7 +54,7 @@ async def connect(swarm: Swarm, i: int, timeout: float) -> None:
         wrong = bool(fleet.foreign[i]) and swarm.clock.now() - start > FOREIGN_WAIT
         return bool(fleet.heard_system_id[i] == system_id) or wrong
 
-    await _until(swarm, settled, timeout)
+    await until(swarm, settled, timeout)
     if fleet.heard_system_id[i] == system_id:
         if fleet.autopilot[i] != mavlink2.MAV_AUTOPILOT_PX4:
             raise BringUpError(
@@ -121,64 +122,42 @@ async def apply_params(swarm: Swarm, i: int, params: dict[str, float]) -> None:
             raise BringUpError(swarm.vehicle_ids[i], exc.detail) from None
 
 
-async def limit_warnings(swarm: Swarm, i: int, max_speed: float, max_accel: float) -> list[str]:
-    """Where the vehicle's own limits are below the mission's (it would lag behind)."""
-    out = []
-    for name, wanted in (("MPC_XY_VEL_MAX", max_speed), ("MPC_ACC_HOR_MAX", max_accel)):
-        try:
-            value, _ = await param_protocol.read_param(
-                swarm.conns[i], swarm.params, swarm.system_ids[i], name
-            )
-        except param_protocol.ParamError:
-            continue  # not a PX4 multicopter parameter set: nothing to compare
-        if value < wanted:
-            out.append(
-                f"vehicle {swarm.vehicle_ids[i]}: {name} = {value:g} is below the mission's "
-                f"{wanted:g}; it will not follow faster commands (set flight.px4_params)"
-            )
-    return out
+async def request_state(swarm: Swarm, i: int) -> None:
+    """Ask vehicle ``i`` once for what places it and its GPS, not waiting for the streams.
 
-
-async def healthy(swarm: Swarm, i: int, timeout: float) -> None:
-    """Wait until the vehicle's sensors are healthy and it is placed in the mission frame."""
-    fleet, vehicle_id = swarm.fleet, swarm.vehicle_ids[i]
-    conn = swarm.conns[i]
-    # PX4 streams HOME_POSITION slowly (0.5 Hz) and GPS_GLOBAL_ORIGIN only when the
-    # origin is set; ask for both now, as MAVSDK does for home (the origin places the
-    # local frame directly, see FleetState). Older firmware refuses: then the periodic
-    # HOME_POSITION will do.
+    PX4 streams HOME_POSITION slowly (0.5 Hz) and GPS_GLOBAL_ORIGIN only when the origin
+    is set; ask for both now, as MAVSDK does for home (the origin places the local frame
+    directly, see FleetState). GPS_RAW_INT too, which the stub streams only on request.
+    Refusals are expected and harmless: older firmware refuses the origin (then the
+    periodic HOME_POSITION will do), and PX4 denies GPS_RAW_INT while streaming it anyway.
+    """
     for message_id in (
         mavlink2.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
         mavlink2.MAVLINK_MSG_ID_HOME_POSITION,
+        mavlink2.MAVLINK_MSG_ID_GPS_RAW_INT,
     ):
         with contextlib.suppress(cmd.CommandError):
             await cmd.command_long(
-                conn,
-                fleet,
+                swarm.conns[i],
+                swarm.fleet,
                 swarm.acks,
                 swarm.clock,
                 mavlink2.MAV_CMD_REQUEST_MESSAGE,
                 (message_id,),
             )
 
-    def located() -> bool:
-        return bool(fleet.sensors_ok[i] and fleet.located[i])
 
-    if not await _until(swarm, located, timeout):
-        missing = [
-            name
-            for name, ok in (
-                ("sensors healthy", fleet.sensors_ok[i]),
-                ("home position known", fleet.located[i]),
+async def read_params(swarm: Swarm, i: int, names: Sequence[str]) -> dict[str, float | str]:
+    """Each parameter's value on vehicle ``i``, or why it could not be read."""
+    out: dict[str, float | str] = {}
+    for name in names:
+        try:
+            out[name], _ = await param_protocol.read_param(
+                swarm.conns[i], swarm.params, swarm.system_ids[i], name
             )
-            if not ok
-        ]
-        raise BringUpError(
-            vehicle_id, f"not ready after {timeout:g} s: missing {', '.join(missing)}"
-        )
-    # The pre-arm bit is only a hint: if it stays clear, arming will be refused and
-    # PX4's own STATUSTEXT says why, which tells the operator more than "not armable".
-    await _until(swarm, lambda: bool(fleet.prearm_ok[i]), PREARM_WAIT)
+        except param_protocol.ParamError as exc:
+            out[name] = exc.detail
+    return out
 
 
 async def offboard_and_arm(swarm: Swarm, i: int) -> None:
@@ -189,7 +168,7 @@ async def offboard_and_arm(swarm: Swarm, i: int) -> None:
     swarm.start_streaming(row)
     sent = swarm.setpoints_sent
     # two setpoint periods of proof of life before the switch (PX4 needs one)
-    await _until(swarm, lambda: swarm.setpoints_sent >= sent + 2, 2.0)
+    await until(swarm, lambda: swarm.setpoints_sent >= sent + 2, 2.0)
     conn = swarm.conns[i]
     try:
         await cmd.command_long(
@@ -206,6 +185,6 @@ async def offboard_and_arm(swarm: Swarm, i: int) -> None:
     except cmd.CommandError as exc:
         swarm.stop_streaming(row)
         raise BringUpError(vehicle_id, exc.detail) from None
-    if not await _until(swarm, lambda: bool(fleet.armed[i]), 3.0):
+    if not await until(swarm, lambda: bool(fleet.armed[i]), 3.0):
         swarm.stop_streaming(row)
         raise BringUpError(vehicle_id, "arming was accepted but the vehicle does not report armed")

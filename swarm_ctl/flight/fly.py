@@ -1,9 +1,11 @@
-"""``swarm-ctl fly``: wire a mission to its vehicles, fly it, and write the flight log.
+"""``swarm-ctl fly`` and ``check``: wire a mission to its vehicles, fly it (or only check
+it), and write the log.
 
 This is the composition root: it picks the links (the mission's, or the bundled stub's
 on loopback), builds the clock, the :class:`~swarm_ctl.mavlink.swarm.Swarm`, the flight log and
 the live view, installs the Ctrl-C/SIGTERM handlers that turn a signal into an orderly
 abort, runs :class:`~swarm_ctl.flight.sequence.Flight`, and finally writes metrics and plots.
+:func:`check` runs the same pre-flight check on a read-only swarm and stops there.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from typing import Any, Literal
 
 from swarm_ctl.clock import VehicleClock
 from swarm_ctl.control import Controller
+from swarm_ctl.flight import check as preflight_check
 from swarm_ctl.flight.embedded_stub import EmbeddedStub, StubOptions
 from swarm_ctl.flight.journal import FlightResult
 from swarm_ctl.flight.operator import OperatorChannel
@@ -153,6 +156,52 @@ async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutc
             report = stub.report() if stub else None
             metrics = _finish_log(log, mission, result, report, viewers)
     return FlyOutcome(result, metrics, report, opts.log_dir)
+
+
+@dataclass
+class CheckOutcome:
+    """What ``check`` reports back: the verdicts, the stub's ground truth, the log."""
+
+    report: preflight_check.CheckReport
+    stub_report: dict[str, Any] | None
+    log_dir: Path
+
+
+#: The check's verdicts, beside its tlog in the log directory.
+CHECK_FILE = "check.json"
+
+
+async def check(mission: Mission, mission_path: Path, opts: FlyOptions) -> CheckOutcome:
+    """The pre-flight check of ``mission`` on the vehicles ``fly`` would fly (the same
+    links, stub or PX4 SITL from ``opts``; its viewers and live view are not used).
+
+    The swarm is opened read-only (GCS heartbeat, parameter reads, message requests):
+    nothing that arms, changes a mode, streams a setpoint or sets a parameter can leave.
+    Raises :class:`Px4Error` before anything starts for an impossible PX4 SITL choice.
+    """
+    px4 = _px4(mission, opts)
+    stub: EmbeddedStub | None = None
+    with FlightLog(opts.log_dir, mission_path) as log:
+        async with _vehicles(mission, opts, px4) as (links, clock, stub):
+            home = (mission.home.lat, mission.home.lon, mission.home.alt)
+            swarm = Swarm(
+                mission.vehicle_ids(),
+                mission.system_ids(),
+                links,
+                home,
+                clock,
+                mission.flight.control_rate,
+                tap=log.mavlink,
+            )
+            await swarm.open(passive=True, reads=True)
+            try:
+                report = await preflight_check.run(swarm, mission)
+            finally:
+                await swarm.close()
+        stub_report = stub.report() if stub else None
+    text = json.dumps(report.as_json(), indent=2, ensure_ascii=False)
+    (opts.log_dir / CHECK_FILE).write_text(text + "\n", encoding="utf-8")
+    return CheckOutcome(report, stub_report, opts.log_dir)
 
 
 @contextlib.contextmanager

@@ -16,6 +16,7 @@ from typing import Any, Protocol
 
 from swarm_ctl.clock import VehicleClock
 from swarm_ctl.control import Event, FormationLost, FormationReached, LeaderChanged
+from swarm_ctl.flight.check import CheckReport
 from swarm_ctl.mavlink.fleet import FloatArray
 from swarm_ctl.safety import supervisor
 from swarm_ctl.view.viewer import Viewer
@@ -48,6 +49,10 @@ class FlightResult:
     worst_tick_lag: float = 0.0  # vehicle s: the longest stall of the control loop
     final_formation_error: float = math.inf  # of the vehicles still in the formation
     t_end: float = 0.0
+    #: the pre-flight check's verdicts, once it has run
+    preflight: CheckReport | None = None
+    #: the pre-flight check stopped the mission: too few vehicles ready, or wrong ids
+    not_ready: bool = False
 
 
 class FlightLogLike(Protocol):

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from swarm_ctl.clock import Ticker
-from swarm_ctl.flight import actions, bringup
+from swarm_ctl.flight import actions, bringup, check
 from swarm_ctl.flight.journal import FlightLogLike, FlightResult, Journal, Phase
 from swarm_ctl.flight.operator import OPERATOR_ACTIONS
 from swarm_ctl.flight.tick import FormationTick, TickResult, altitude_rate, climbed, position_hold
@@ -151,49 +151,64 @@ class Flight:
         return f"{action} all: every flying vehicle goes to {then}"
 
     async def _preflight(self) -> None:
-        """Links, identities, stream rates and health of every vehicle.
+        """The pre-flight check (:mod:`swarm_ctl.flight.check`), then stream rates and
+        the mission's PX4 parameters on the vehicles it found ready.
 
         A wrong or duplicate system id is a configuration error and stops the mission
-        before anything arms. A vehicle that is silent or never gets ready is left on
-        the ground (``refusal``) and the mission goes on if enough others are ready.
+        before anything arms. A vehicle the check finds not ready is left on the ground
+        (``refusal``) and the mission goes on if ``min_vehicles`` are ready; with fewer
+        it stops there (``result.not_ready``), nothing armed. The parameters ``fly``
+        sets are set after the check, so a value still to be set never refuses a vehicle.
         """
         self._set_phase(Phase.CONNECT)
         # the kernels must be loaded before the 20 Hz loop needs them (``fly`` did it
         # before opening any link, so this is one step unless driven some other way)
         await asyncio.to_thread(self.tick.controller.warm_up)
-        rows = list(range(self.fleet.n))
-        timeout = self.settings.connect_timeout
-        failures = await actions.gather_rows(
-            rows, lambda i: bringup.connect(self.swarm, i, timeout)
-        )
+        report = await check.run(self.swarm, self.mission)
+        self.result.preflight = report
         self._check_stop()
-        identity = bringup.check_identities(self.swarm)
-        identity += [
-            str(e)
-            for e in failures.values()
-            if isinstance(e, bringup.BringUpError) and "system id" in e.reason
-        ]
-        if identity:
-            for problem in identity:
+        self._log_check(report)
+        wiring = report.problems + report.wiring
+        if wiring:
+            for problem in wiring:
                 self.journal.event("refusal", message=problem)
-            raise PreflightError("; ".join(identity))
-        ok = [i for i in rows if i not in failures]
-        failures |= await actions.gather_rows(ok, self._ready)
+            self.result.not_ready = True
+            raise PreflightError("; ".join(wiring))
+        failures: dict[int, BaseException] = {
+            i: bringup.BringUpError(v.vehicle_id, f"not ready: {v.reason}")
+            for i, v in enumerate(report.verdicts)
+            if not v.ready
+        }
         self._exclude(failures)
-        self.ready = np.array([i not in failures for i in rows])
-        self._require(int(self.ready.sum()), "ready", failures)
+        self.ready = np.array([v.ready for v in report.verdicts])
+        try:
+            self._require(int(self.ready.sum()), "ready", failures)
+        except PreflightError:
+            self.result.not_ready = True
+            raise
+        ready = [int(i) for i in np.flatnonzero(self.ready)]
+        configured = await actions.gather_rows(ready, self._configure)
+        self._exclude(configured)
+        self.ready[list(configured)] = False
+        self._require(int(self.ready.sum()), "ready", failures | configured)
 
-    async def _ready(self, i: int) -> None:
-        """Stream rates, PX4 parameters, limit checks and health of vehicle row ``i``."""
+    def _log_check(self, report: check.CheckReport) -> None:
+        """Every verdict to the log; what will change (and lags) to the operator too."""
+        for v in report.verdicts:
+            self.journal.event(
+                "preflight",
+                vehicle=v.vehicle_id,
+                ready=v.ready,
+                problems=list(v.problems),
+                notes=list(v.notes),
+            )
+            for note in v.notes:
+                self.journal.message = f"vehicle {v.vehicle_id}: {note}"
+
+    async def _configure(self, i: int) -> None:
+        """Stream rates and the mission's PX4 parameters on vehicle row ``i``."""
         await bringup.request_rates(self.swarm, i, self.settings.telemetry_rates)
         await bringup.apply_params(self.swarm, i, self.settings.px4_params)
-        limits = self.mission.limits
-        for warning in await bringup.limit_warnings(
-            self.swarm, i, limits.max_speed, limits.max_accel
-        ):
-            self.journal.event("info", message=warning)
-            self.journal.message = warning
-        await bringup.healthy(self.swarm, i, self.settings.connect_timeout)
 
     def _exclude(self, failures: dict[int, BaseException]) -> None:
         for i, exc in failures.items():

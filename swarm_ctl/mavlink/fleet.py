@@ -34,6 +34,9 @@ HEALTH_REQUIRED = (
 ORIGIN_UNKNOWN = 0
 ORIGIN_FROM_HOME = 1  # solved from HOME_POSITION
 ORIGIN_REPORTED = 2  # GPS_GLOBAL_ORIGIN: preferred, it is the projection reference itself
+#: GPS_RAW_INT.satellites_visible when the receiver does not know (common.xml: "255 if
+#: unknown"; pymavlink names no constant for it)
+SATELLITES_UNKNOWN = 255
 _TURN_STEP = 1.0  # m, central-difference step for the convergence angle
 
 
@@ -82,7 +85,11 @@ class FleetState:
     battery: FloatArray = field(init=False)  # remaining fraction
     charge_state: IntArray = field(init=False)  # MAV_BATTERY_CHARGE_STATE (0 unknown)
     sensors_ok: BoolArray = field(init=False)
+    sensor_faults: IntArray = field(init=False)  # HEALTH_REQUIRED bits not all three set
     prearm_ok: BoolArray = field(init=False)
+    sys_status_heard: BoolArray = field(init=False)  # a SYS_STATUS ever came
+    gps_fix: IntArray = field(init=False)  # GPS_RAW_INT fix_type (GPS_FIX_TYPE), -1 unheard
+    gps_satellites: IntArray = field(init=False)  # satellites visible, -1 unknown
     received: IntArray = field(init=False)
     lost: IntArray = field(init=False)
     last_seq: IntArray = field(init=False)
@@ -117,7 +124,11 @@ class FleetState:
         self.battery = _nan(n)
         self.charge_state = np.zeros(n, np.int64)
         self.sensors_ok = np.zeros(n, bool)
+        self.sensor_faults = np.zeros(n, np.int64)
         self.prearm_ok = np.zeros(n, bool)
+        self.sys_status_heard = np.zeros(n, bool)
+        self.gps_fix = np.full(n, -1, np.int64)
+        self.gps_satellites = np.full(n, -1, np.int64)
         self.received = np.zeros(n, np.int64)
         self.lost = np.zeros(n, np.int64)
         self.last_seq = np.full(n, -1, np.int64)
@@ -214,8 +225,10 @@ class FleetState:
         present = msg.onboard_control_sensors_present
         enabled = msg.onboard_control_sensors_enabled
         health = msg.onboard_control_sensors_health
-        self.sensors_ok[i] = (present & enabled & health & need) == need
+        self.sensor_faults[i] = need & ~(present & enabled & health)
+        self.sensors_ok[i] = self.sensor_faults[i] == 0
         self.prearm_ok[i] = bool(health & mavlink2.MAV_SYS_STATUS_PREARM_CHECK)
+        self.sys_status_heard[i] = True
         self._remaining(i, msg.battery_remaining)
 
     def _extended(self, i: int, msg: Any, now: float) -> None:
@@ -229,6 +242,11 @@ class FleetState:
         """Battery remaining from SYS_STATUS or BATTERY_STATUS (−1: not known)."""
         if percent >= 0:
             self.battery[i] = percent / 100.0
+
+    def _gps_raw(self, i: int, msg: Any, now: float) -> None:
+        self.gps_fix[i] = msg.fix_type
+        sats = msg.satellites_visible
+        self.gps_satellites[i] = -1 if sats == SATELLITES_UNKNOWN else sats
 
     def _statustext(self, i: int, msg: Any, now: float) -> None:
         self.texts[i].append((now, msg.severity, msg.text))
@@ -312,6 +330,7 @@ _HANDLERS = {
     "SYS_STATUS": FleetState._sys_status,
     "EXTENDED_SYS_STATE": FleetState._extended,
     "BATTERY_STATUS": FleetState._battery,
+    "GPS_RAW_INT": FleetState._gps_raw,
     "STATUSTEXT": FleetState._statustext,
     "TIMESYNC": FleetState._timesync,
 }

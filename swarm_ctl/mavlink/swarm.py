@@ -18,7 +18,10 @@ on the link; it commands nothing); with ``heartbeat=False`` it sends nothing at 
 There is no TIMESYNC and no setpoint stream; :meth:`Swarm.publish` and
 :meth:`Swarm.start_streaming` raise :class:`PassiveError`, and every connection refuses
 any other message (a command, a parameter request) with the same error, so no code
-path above can reach a watched aircraft.
+path above can reach a watched aircraft. ``reads=True`` (for ``check``, the pre-flight
+check) lets questions out as well: PARAM_REQUEST_READ and MAV_CMD_REQUEST_MESSAGE,
+which change nothing on the vehicle; a mode, arming, a setpoint or a PARAM_SET still
+cannot leave.
 """
 
 from __future__ import annotations
@@ -61,6 +64,14 @@ def _is_gcs_heartbeat(msg: Any) -> bool:
     return bool(msg.get_type() == "HEARTBEAT" and msg.type == mavlink2.MAV_TYPE_GCS)
 
 
+def _is_question(msg: Any) -> bool:
+    """A message that only asks: read a parameter, or send one message once."""
+    kind = msg.get_type()
+    if kind == "PARAM_REQUEST_READ":
+        return True
+    return bool(kind == "COMMAND_LONG" and msg.command == mavlink2.MAV_CMD_REQUEST_MESSAGE)
+
+
 class _Connection(MavConnection):
     """A vehicle's connection that a passive swarm restricts to the GCS heartbeat (or
     to nothing): the wire-level guarantee of passive mode, whoever calls :meth:`send`."""
@@ -70,17 +81,22 @@ class _Connection(MavConnection):
         self.passive = False
         self.heartbeat = True  # when passive: the GCS heartbeat may still go out
         self.commands = False  # when passive: an operator's COMMAND_LONG may go out
+        self.reads = False  # when passive: parameter reads and message requests may go out
 
     def _allowed(self, msg: Any) -> bool:
         if not self.passive:
             return True
         if self.commands and msg.get_type() == "COMMAND_LONG":
             return True
+        if self.reads and _is_question(msg):
+            return True
         return self.heartbeat and _is_gcs_heartbeat(msg)
 
     def send(self, msg: Any) -> bool:
         if not self._allowed(msg):
             allowed = "nothing but the GCS heartbeat" if self.heartbeat else "nothing"
+            if self.reads:
+                allowed += " and questions (parameter reads, message requests)"
             raise PassiveError(
                 f"link {self.link} is passive (it sends {allowed}): refusing {msg.get_type()}"
             )
@@ -119,7 +135,11 @@ class Swarm:
     # -- lifecycle ----------------------------------------------------------------------
 
     async def open(
-        self, passive: bool = False, heartbeat: bool = True, commands: bool = False
+        self,
+        passive: bool = False,
+        heartbeat: bool = True,
+        commands: bool = False,
+        reads: bool = False,
     ) -> None:
         """Open every link and start the background tasks.
 
@@ -129,10 +149,13 @@ class Swarm:
         that cannot be opened raises OSError naming it; the links opened before it
         are closed again. ``commands``: a passive swarm may still send COMMAND_LONG
         (``watch --allow-commands``: an operator's land/hold/RTL all), nothing else.
+        ``reads``: a passive swarm may ask (PARAM_REQUEST_READ, MAV_CMD_REQUEST_MESSAGE),
+        as the pre-flight check does, and nothing more.
         """
         self.passive = passive
         for conn in self.conns:
             conn.passive, conn.heartbeat, conn.commands = passive, heartbeat, commands
+            conn.reads = reads
         for conn in self.conns:
             try:
                 await conn.open()

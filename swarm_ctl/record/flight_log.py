@@ -45,6 +45,7 @@ EventKind = Literal[
     "error",
     "info",
     "formation",
+    "preflight",
 ]
 RESERVED_FIELDS = frozenset({"t", "wall", "kind"})
 
