@@ -92,26 +92,36 @@ async def test_battery_failure_in_flight(
     assert_all_down(out)
 
 
-async def test_vehicle_refusing_to_arm_stays_on_the_ground(tmp_path: Path) -> None:
+async def test_vehicle_not_ready_stays_on_the_ground(tmp_path: Path) -> None:
+    """A failed battery at boot: the pre-flight check leaves vehicle 3 on the ground (PX4's
+    pre-arm bit is clear, the battery empty) and the four others fly the mission."""
     path = lean(DEFAULT, tmp_path / "m.yaml")
     out = await fly_file(path, tmp_path / "log", stub_args=["--battery-fail=3@0"])
     assert out.result.ok, out.result.reason
+    assert out.result.preflight is not None and not out.result.not_ready
+    assert [v.ready for v in out.result.preflight.verdicts] == [True, True, False, True, True]
     events = [json.loads(x) for x in (tmp_path / "log" / "events.jsonl").read_text().splitlines()]
     refusals = [e for e in events if e["kind"] == "refusal"]
     assert len(refusals) == 1 and refusals[0]["vehicle"] == 3
-    assert "Arming denied" in refusals[0]["message"]
+    # (the stub's one "Battery failure" STATUSTEXT at boot may come before the link is up)
+    message = refusals[0]["message"]
+    assert message.startswith("vehicle 3: not ready: PX4's pre-arm check fails"), message
+    assert message.endswith("; battery 0% below flight.min_battery 80%"), message
     assert out.stub_report is not None
     v3 = next(v for v in out.stub_report["vehicles"] if v["sysid"] == 3)
     assert v3["position"][:2] == pytest.approx(v3["start"], abs=0.01)  # never moved
 
 
-async def test_too_few_vehicles_aborts_before_takeoff(tmp_path: Path) -> None:
+async def test_too_few_vehicles_ready_aborts_before_arming_any(tmp_path: Path) -> None:
     path = lean(DEFAULT, tmp_path / "m.yaml", min_vehicles=5)
     out = await fly_file(path, tmp_path / "log", stub_args=["--battery-fail=3@0"])
-    assert not out.result.ok
-    assert "only 4 of 5 vehicles armed, mission needs 5" in out.result.reason
-    assert "Arming denied" in out.result.reason
-    assert_all_down(out)  # the four that armed were landed/disarmed again
+    assert not out.result.ok and out.result.not_ready
+    assert "only 4 of 5 vehicles ready, mission needs 5" in out.result.reason
+    assert "vehicle 3: not ready: PX4's pre-arm check fails" in out.result.reason
+    assert out.stub_report is not None
+    for v in out.stub_report["vehicles"]:  # nobody was armed, not even for a moment
+        assert not v["armed"] and v["mode"] == "AUTO.LOITER", v
+        assert not any("armed" in e["event"] for e in v["log"]), v["log"]
 
 
 def _stub(n: int, base: int, tmp: Path, name: str) -> subprocess.Popen[bytes]:

@@ -152,3 +152,34 @@ async def test_a_link_that_cannot_be_opened_is_named_and_the_others_are_closed()
     finally:
         assert blocker.transport is not None
         blocker.transport.close()
+
+
+async def test_a_reading_swarm_asks_but_changes_nothing() -> None:
+    """``check``'s swarm: parameter reads and message requests reach the vehicle; arming,
+    a mode, a PARAM_SET and setpoints cannot leave."""
+    async with rig(passive=True, reads=True) as r:
+        await until(heard_for(r.swarm, 0.5))
+        conn = r.swarm.conns[0]
+        read = mavlink2.MAVLink_param_request_read_message(1, 1, b"NAV_DLL_ACT", -1)
+        request = mavlink2.MAVLink_command_long_message(
+            1, 1, mavlink2.MAV_CMD_REQUEST_MESSAGE, 0, mavlink2.MAVLINK_MSG_ID_HOME_POSITION,
+            0, 0, 0, 0, 0, 0,
+        )  # fmt: skip
+        assert conn.send(read) and conn.send(request)
+        assert (await r.peers[0].next("PARAM_REQUEST_READ")).param_id == "NAV_DLL_ACT"
+        assert (await r.peers[0].next("COMMAND_LONG")).command == mavlink2.MAV_CMD_REQUEST_MESSAGE
+        sent = conn.sent
+        for command, params in (
+            (mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,)),
+            (mavlink2.MAV_CMD_DO_SET_MODE, commands.set_mode_params("OFFBOARD")),
+        ):
+            with pytest.raises(PassiveError, match=r"and questions .*refusing COMMAND_LONG"):
+                await commands.command_long(
+                    conn, r.swarm.fleet, r.swarm.acks, r.swarm.clock, command, params
+                )
+        param_set = mavlink2.MAVLink_param_set_message(1, 1, b"NAV_DLL_ACT", 0.0, 6)
+        with pytest.raises(PassiveError, match="refusing PARAM_SET"):
+            conn.send(param_set)
+        with pytest.raises(PassiveError, match="cannot stream setpoints"):
+            r.swarm.start_streaming(np.ones(2, bool))
+        assert conn.sent == sent
