@@ -2,7 +2,8 @@
 
 ``tick`` is the pure control period that ``simulate`` flies too; ``sequence`` the phases;
 ``journal`` what they write down; ``bringup`` readies one vehicle, ``actions`` commands
-many; ``operator`` and ``relay`` carry viewers' commands and events in; ``fly`` and
-``watch`` wire links, clock, log and viewers; ``embedded_stub`` and ``px4_sitl`` are the
+many; ``check`` is the pre-flight check over MAVLink; ``operator`` and ``relay`` carry
+viewers' commands and events in; ``fly`` (with ``check``'s entry point) and ``watch``
+wire links, clock, log and viewers; ``embedded_stub`` and ``px4_sitl`` are the
 simulated vehicles. May import every layer below: control, mavlink, safety, record, view.
 """

@@ -25,14 +25,17 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.mavlink.fleet import HEALTH_REQUIRED
-from swarm_ctl.mission import Mission
 from swarm_ctl.safety.arrays import FloatArray
 from swarm_ctl.safety.polygon import points_in_polygon
+
+if TYPE_CHECKING:
+    from swarm_ctl.mission import Mission
 
 #: The worst GPS fix a vehicle may take off with (GPS_RAW_INT.fix_type).
 MIN_FIX_TYPE = mavlink2.GPS_FIX_TYPE_3D_FIX

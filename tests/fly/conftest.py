@@ -7,10 +7,13 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.flight.fly import FlyOptions, FlyOutcome, fly
 from swarm_ctl.flight.operator import OperatorChannel
+from swarm_ctl.mavlink.gcs import GCS_SYSTEM_ID
 from swarm_ctl.mission import load_mission
+from swarm_ctl.record.tlog import read_tlog
 from swarm_ctl.view.snapshot import SwarmSnapshot
 from swarm_ctl.view.viewer import Viewer
 from tests.ports import free_base_port
@@ -92,3 +95,22 @@ class Recorder:
 def lean(src: Path, dst: Path, **flight: Any) -> Path:
     """``variant`` with the lean telemetry rates and extra flight settings."""
     return variant(src, dst, flight={"telemetry_rates": LEAN_RATES, **flight})
+
+
+def sent_by_us(tlog: Path) -> list[Any]:
+    """Every message the ground station sent, decoded from the tlog."""
+    log = read_tlog(tlog)
+    return [log.decode(k) for k in range(len(log)) if log.system[k] == GCS_SYSTEM_ID]
+
+
+def assert_only_questions(tlog: Path, *also: str) -> None:
+    """Nothing left the ground station but the GCS heartbeat, PARAM_REQUEST_READ and
+    MAV_CMD_REQUEST_MESSAGE (and ``also``): no arming, mode, setpoint or PARAM_SET."""
+    sent = sent_by_us(tlog)
+    assert sent
+    kinds = {m.get_type() for m in sent}
+    assert kinds <= {"HEARTBEAT", "PARAM_REQUEST_READ", "COMMAND_LONG", *also}, kinds
+    assert {m.type for m in sent if m.get_type() == "HEARTBEAT"} == {mavlink2.MAV_TYPE_GCS}
+    assert {m.command for m in sent if m.get_type() == "COMMAND_LONG"} == {
+        mavlink2.MAV_CMD_REQUEST_MESSAGE
+    }

@@ -16,15 +16,11 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.cli import EXIT_NOT_READY
-from swarm_ctl.mavlink.gcs import GCS_SYSTEM_ID
-from swarm_ctl.record.tlog import read_tlog
-from tests.fly.conftest import ROOT, lean, next_base, variant
+from tests.fly.conftest import ROOT, assert_only_questions, lean, next_base, sent_by_us, variant
 
 DEFAULT = ROOT / "missions" / "line_formation.yaml"
-QUESTION = mavlink2.MAV_CMD_REQUEST_MESSAGE
 #: What the stub's vehicles report at boot and must still report after a check.
 BOOT_MODE = "AUTO.LOITER"
 
@@ -55,23 +51,6 @@ def rows(stdout: str) -> dict[int, str]:
         if first.isdigit():
             out[int(first)] = line
     return out
-
-
-def sent_by_us(tlog: Path) -> list[Any]:
-    """Every message the ground station sent, decoded from the tlog."""
-    log = read_tlog(tlog)
-    return [log.decode(k) for k in range(len(log)) if log.system[k] == GCS_SYSTEM_ID]
-
-
-def assert_only_questions(tlog: Path, *also: str) -> None:
-    """Nothing left the ground station but the GCS heartbeat, PARAM_REQUEST_READ and
-    MAV_CMD_REQUEST_MESSAGE (and ``also``): no arming, mode, setpoint or PARAM_SET."""
-    sent = sent_by_us(tlog)
-    assert sent
-    kinds = {m.get_type() for m in sent}
-    assert kinds <= {"HEARTBEAT", "PARAM_REQUEST_READ", "COMMAND_LONG", *also}, kinds
-    assert {m.type for m in sent if m.get_type() == "HEARTBEAT"} == {mavlink2.MAV_TYPE_GCS}
-    assert {m.command for m in sent if m.get_type() == "COMMAND_LONG"} == {QUESTION}
 
 
 def assert_untouched(truth: dict[str, Any]) -> None:

@@ -225,11 +225,22 @@ def test_cli_arguments_build_the_config(tmp_path: Path) -> None:
         ["--mission", str(REPO / "missions" / "line_formation.yaml"), "--vehicles", "3",
          "--rate", "LOCAL_POSITION_NED=20", "--param", "COM_OBL_RC_ACT=4", "--drop", "0.1",
          "--latency", "0.02", "--kill", "2@30", "--battery-fail", "1@12.5", "--home",
-         "47.0,8.0,400", "--rates", "light"]
+         "47.0,8.0,400", "--rates", "light", "--battery-charge", "3=0.4"]
     )  # fmt: skip
     cfg = config_from_args(args)
+    assert cfg.faults.charges == [(3, 0.4)]
     assert len(cfg.starts()) == 3 and cfg.origin_home().alt == 400.0
     assert cfg.rate_overrides == {telemetry.LOCAL_POSITION_NED: 20.0}
     assert cfg.params == {"COM_OBL_RC_ACT": 4.0} and cfg.rates == "light"
     assert cfg.faults.kills == [(2, 30.0)] and cfg.faults.battery_fails == [(1, 12.5)]
     assert (cfg.faults.drop, cfg.faults.latency) == (0.1, 0.02)
+
+
+@pytest.mark.parametrize("flag", ["--kill=4@1", "--battery-fail=4@1", "--battery-charge=4=0.5"])
+def test_a_fault_for_a_vehicle_that_does_not_exist_is_one_line(flag: str) -> None:
+    from sitl_stub.cli import _parser, config_from_args
+
+    with pytest.raises(
+        SystemExit, match=f"sitl-stub: {flag.split('=')[0]}: no vehicle has system id 4"
+    ):
+        config_from_args(_parser().parse_args(["--vehicles", "3", flag]))

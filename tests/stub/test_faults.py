@@ -56,6 +56,27 @@ async def test_battery_fail_from_plan(base_port: int) -> None:
         gcs.close()
 
 
+async def test_a_battery_charged_part_way_at_boot(base_port: int) -> None:
+    """--battery-charge 2=0.3: vehicle 2 reports 30 % from the start, warns of nothing
+    (PX4's lowest level, BAT_LOW_THR, is 15 %) and still arms; vehicle 1 is full."""
+    plan = FaultPlan(charges=[(2, 0.3)])
+    async with Stub(StubConfig(vehicles=2, base_port=base_port, speed=4.0, faults=plan)):
+        g1, g2 = await open_gcs(base_port), await open_gcs(base_port + 1)
+        s1, s2 = await g1.wait_type("SYS_STATUS"), await g2.wait_type("SYS_STATUS")
+        assert (s1.battery_remaining, s2.battery_remaining) == (100, 30)
+        g2.heartbeat()
+        ack = await g2.command(ARM, 1, target=(2, 1))
+        assert ack.result == ACCEPTED
+        assert not any(m.get_type() == "STATUSTEXT" for m in g2.messages)
+        g1.close()
+        g2.close()
+
+
+def test_a_charge_outside_0_1_is_refused() -> None:
+    with pytest.raises(ValueError, match="battery charge of 2 must be in"):
+        FaultPlan(charges=[(2, 1.5)])
+
+
 async def test_full_loss_means_silence(base_port: int) -> None:
     async with Stub(StubConfig(vehicles=1, base_port=base_port, speed=4.0)) as stub:
         gcs = await open_gcs(base_port)
