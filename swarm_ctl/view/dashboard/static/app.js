@@ -142,6 +142,8 @@
       case 'drop': return `vehicle ${e.vehicle} dropped: ${e.reason}${then(e.action)}`;
       case 'refusal': return (e.vehicle !== undefined && e.vehicle !== null ? `vehicle ${e.vehicle}: ` : '') + e.message;
       case 'formation': return `formation ${e.state}`;
+      case 'preflight': return `vehicle ${e.vehicle}: ` + (e.ready ? 'READY' : `NOT READY: ${(e.problems || []).join('; ')}`)
+        + ((e.notes || []).length ? ` (${e.notes.join('; ')})` : '');
       case 'info':
       case 'error': return String(e.message);
       case 'abort': return `abort: ${e.reason}${then(e.action)}`;
