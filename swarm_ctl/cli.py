@@ -282,13 +282,14 @@ def check(
     from swarm_ctl.flight.embedded_stub import StubError
     from swarm_ctl.flight.fly import check as check_mission
     from swarm_ctl.flight.px4_sitl import Px4Error
+    from swarm_ctl.flight.signals import Stopped
 
     loaded = _load_or_exit(mission)
     out = _log_dir(log_dir, "check", loaded)
     opts = _fly_options(out, sitl_speed, base_port, stub_args, sitl, px4_bundle, live=False)
     try:
         outcome = asyncio.run(check_mission(loaded, Path(mission), opts))
-    except (StubError, Px4Error, OSError) as exc:
+    except (StubError, Px4Error, OSError, Stopped) as exc:
         click.echo(f"{mission}: {exc}", err=True)
         sys.exit(1)
     report = outcome.report

@@ -52,6 +52,18 @@ class CheckReport:
     def summary(self) -> str:
         return preflight.summary(self.verdicts, self.problems)
 
+    def events(self) -> list[dict[str, Any]]:
+        """The fields of each vehicle's ``preflight`` event in ``events.jsonl``."""
+        return [
+            {
+                "vehicle": v.vehicle_id,
+                "ready": v.ready,
+                "problems": list(v.problems),
+                "notes": list(v.notes),
+            }
+            for v in self.verdicts
+        ]
+
     def as_json(self) -> dict[str, Any]:
         """What ``check.json`` holds: a machine's reading of the same table."""
         return {

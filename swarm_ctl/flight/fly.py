@@ -28,7 +28,7 @@ from swarm_ctl.flight.operator import OperatorChannel
 from swarm_ctl.flight.px4_sitl import Px4Error, Px4Sitl, find_bundle, px4_links
 from swarm_ctl.flight.relay import EventRelay
 from swarm_ctl.flight.sequence import Flight
-from swarm_ctl.flight.signals import stop_on_signals
+from swarm_ctl.flight.signals import stop_on_signals, unless_stopped
 from swarm_ctl.mavlink.links import SITL_BASE_PORT, Link, default_link, parse_link
 from swarm_ctl.mavlink.swarm import Swarm
 from swarm_ctl.mission import Mission
@@ -177,11 +177,13 @@ async def check(mission: Mission, mission_path: Path, opts: FlyOptions) -> Check
 
     The swarm is opened read-only (GCS heartbeat, parameter reads, message requests):
     nothing that arms, changes a mode, streams a setpoint or sets a parameter can leave.
-    Raises :class:`Px4Error` before anything starts for an impossible PX4 SITL choice.
+    Raises :class:`Px4Error` before anything starts for an impossible PX4 SITL choice,
+    :class:`Stopped` on Ctrl-C or SIGTERM (the stub or PX4 stopped in order first).
     """
     px4 = _px4(mission, opts)
     stub: EmbeddedStub | None = None
-    with FlightLog(opts.log_dir, mission_path) as log:
+    stop = asyncio.Event()
+    with stop_on_signals(stop), FlightLog(opts.log_dir, mission_path) as log:
         async with _vehicles(mission, opts, px4) as (links, clock, stub):
             home = (mission.home.lat, mission.home.lon, mission.home.alt)
             swarm = Swarm(
@@ -195,7 +197,9 @@ async def check(mission: Mission, mission_path: Path, opts: FlyOptions) -> Check
             )
             await swarm.open(passive=True, reads=True)
             try:
-                report = await preflight_check.run(swarm, mission)
+                report = await unless_stopped(preflight_check.run(swarm, mission), stop)
+                for fields in report.events():
+                    log.event("preflight", clock.now(), **fields)
             finally:
                 await swarm.close()
         stub_report = stub.report() if stub else None

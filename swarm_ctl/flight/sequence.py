@@ -19,6 +19,7 @@ from swarm_ctl.clock import Ticker
 from swarm_ctl.flight import actions, bringup, check
 from swarm_ctl.flight.journal import FlightLogLike, FlightResult, Journal, Phase
 from swarm_ctl.flight.operator import OPERATOR_ACTIONS
+from swarm_ctl.flight.signals import Stopped, unless_stopped
 from swarm_ctl.flight.tick import FormationTick, TickResult, altitude_rate, climbed, position_hold
 from swarm_ctl.mavlink.fleet import BoolArray, FloatArray
 from swarm_ctl.mavlink.swarm import Swarm
@@ -164,9 +165,13 @@ class Flight:
         # the kernels must be loaded before the 20 Hz loop needs them (``fly`` did it
         # before opening any link, so this is one step unless driven some other way)
         await asyncio.to_thread(self.tick.controller.warm_up)
-        report = await check.run(self.swarm, self.mission)
+        # the check can wait twice connect_timeout for a vehicle: Ctrl-C ends it at once
+        try:
+            report = await unless_stopped(check.run(self.swarm, self.mission), self.stop)
+        except Stopped as exc:
+            raise Abort(str(exc)) from None
         self.result.preflight = report
-        self._check_stop()
+        self._check_stop()  # an operator's command from a viewer
         self._log_check(report)
         wiring = report.problems + report.wiring
         if wiring:
@@ -194,16 +199,10 @@ class Flight:
 
     def _log_check(self, report: check.CheckReport) -> None:
         """Every verdict to the log; what will change (and lags) to the operator too."""
-        for v in report.verdicts:
-            self.journal.event(
-                "preflight",
-                vehicle=v.vehicle_id,
-                ready=v.ready,
-                problems=list(v.problems),
-                notes=list(v.notes),
-            )
-            for note in v.notes:
-                self.journal.message = f"vehicle {v.vehicle_id}: {note}"
+        for fields in report.events():
+            self.journal.event("preflight", **fields)
+            for note in fields["notes"]:
+                self.journal.message = f"vehicle {fields['vehicle']}: {note}"
 
     async def _configure(self, i: int) -> None:
         """Stream rates and the mission's PX4 parameters on vehicle row ``i``."""

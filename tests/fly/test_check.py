@@ -10,11 +10,14 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
+import pytest
 import yaml
 
 from swarm_ctl.cli import EXIT_NOT_READY
@@ -53,11 +56,13 @@ def rows(stdout: str) -> dict[int, str]:
     return out
 
 
-def assert_untouched(truth: dict[str, Any]) -> None:
-    """The stub's ground truth: no vehicle armed or changed mode, ever."""
+def assert_untouched(truth: dict[str, Any], killed: tuple[int, ...] = ()) -> None:
+    """The stub's ground truth: no vehicle armed or changed mode, ever (the ``killed``
+    ones log their link's death too)."""
     for v in truth["vehicles"]:
         assert not v["armed"] and v["mode"] == BOOT_MODE, v
-        assert [e["event"] for e in v["log"]] == [f"boot {BOOT_MODE}"], v["log"]
+        faults = ["link killed"] if v["sysid"] in killed else []
+        assert [e["event"] for e in v["log"]] == [f"boot {BOOT_MODE}", *faults], v["log"]
 
 
 def listed(src: Path, dst: Path, starts: list[tuple[float, float]], **flight: Any) -> Path:
@@ -84,6 +89,10 @@ def test_all_ready_exits_0_with_the_table_and_touches_nothing(tmp_path: Path) ->
     assert "mission line_formation: READY, 5 of 5 vehicles ready" in run.stdout
     verdicts = json.loads((log / "check.json").read_text())
     assert verdicts["ready"] and [v["vehicle"] for v in verdicts["vehicles"]] == [1, 2, 3, 4, 5]
+    events = [json.loads(x) for x in (log / "events.jsonl").read_text().splitlines()]
+    assert [(e["kind"], e["vehicle"], e["ready"]) for e in events] == [
+        ("preflight", vid, True) for vid in (1, 2, 3, 4, 5)
+    ]
     assert_untouched(json.loads((log / "stub_report.json").read_text()))
     assert_only_questions(log / "flight.tlog")
     reads = [m for m in sent_by_us(log / "flight.tlog") if m.get_type() == "PARAM_REQUEST_READ"]
@@ -179,3 +188,33 @@ def test_fly_refuses_a_swarm_not_ready_before_arming_anything(tmp_path: Path) ->
     checked = {e["vehicle"]: e for e in events if e["kind"] == "preflight"}
     assert [vid for vid, e in checked.items() if e["ready"]] == [1, 2, 4, 5]
     assert checked[1]["notes"] == ["MPC_XY_VEL_MAX will be set: now 12 → 9.5"]
+
+
+@pytest.mark.parametrize("command", ["check", "fly"])
+def test_ctrl_c_during_the_check_stops_at_once(tmp_path: Path, command: str) -> None:
+    """Vehicle 3 is silent, so the check would wait connect_timeout (30 s at real time)
+    for it: Ctrl-C must end ``check`` and ``fly`` within seconds, with nothing armed and
+    the stub stopped in order (its report written)."""
+    log = tmp_path / "log"
+    base = str(next_base(5))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "swarm_ctl.cli", command, str(lean(DEFAULT, tmp_path / "m.yaml")),
+         "--log", str(log), "--base-port", base, "--sitl-arg=--kill=3@0",
+         *(["--no-live"] if command == "fly" else [])],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )  # fmt: skip
+    tlog = log / "flight.tlog"
+    deadline = time.monotonic() + 60
+    while not (tlog.exists() and tlog.stat().st_size > 0):  # vehicles heard: checking
+        assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+        assert time.monotonic() < deadline, "the check never started"
+        time.sleep(0.05)  # polling a file another process writes
+    sent = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert time.monotonic() - sent < 10.0  # not the 30 s the check would have waited
+    assert proc.returncode == 1 and b"stopped by operator" in err, err
+    assert b"Traceback" not in err
+    assert_untouched(json.loads((log / "stub_report.json").read_text()), killed=(3,))
