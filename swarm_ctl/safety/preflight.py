@@ -30,7 +30,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from swarm_ctl.mavlink.fleet import HEALTH_REQUIRED
 from swarm_ctl.safety.arrays import FloatArray
 from swarm_ctl.safety.polygon import points_in_polygon
 
@@ -60,6 +59,7 @@ COLUMNS = (
     "verdict",
 )
 _DASH = "–"
+#: The sensors fleet.HEALTH_REQUIRED names, as the table names them.
 _SENSOR_NAMES = {
     mavlink2.MAV_SYS_STATUS_SENSOR_3D_GYRO: "gyro",
     mavlink2.MAV_SYS_STATUS_SENSOR_3D_ACCEL: "accelerometer",
@@ -197,7 +197,6 @@ def _health(rules: Rules, s: VehicleState, cells: dict[str, str]) -> list[str]:
         return ["no SYS_STATUS: health unknown"]
     out = []
     bad = [name for bit, name in _SENSOR_NAMES.items() if s.sensor_faults & bit]
-    bad += [] if not s.sensor_faults & ~HEALTH_REQUIRED else ["other sensors"]
     if bad:
         out.append(f"sensors not healthy: {', '.join(bad)}")
     if not s.prearm:

@@ -130,6 +130,7 @@ def test_packet_loss_from_sequence_gaps_with_wrap() -> None:
 
 def test_health_bits_and_battery() -> None:
     fleet = FleetState(np.array([1]), HOME)
+    assert not fleet.sys_status_heard[0]
     bits = HEALTH_REQUIRED | mavlink2.MAV_SYS_STATUS_PREARM_CHECK
     msg = mavlink2.MAVLink_sys_status_message(bits, bits, bits, 0, 12000, -1, 73, 0, 0, 0, 0, 0, 0)
     feed(fleet, 0, mk(1), msg)
@@ -139,7 +140,21 @@ def test_health_bits_and_battery() -> None:
         bits, bits, unhealthy, 0, 12000, -1, 73, 0, 0, 0, 0, 0, 0
     )
     feed(fleet, 0, mk(1), msg)
-    assert not fleet.sensors_ok[0]
+    assert not fleet.sensors_ok[0] and fleet.sys_status_heard[0]
+    assert fleet.sensor_faults[0] == mavlink2.MAV_SYS_STATUS_SENSOR_GPS  # which one
+
+
+def test_gps_fix_and_satellites() -> None:
+    fleet = FleetState(np.array([1]), HOME)
+    assert (fleet.gps_fix[0], fleet.gps_satellites[0]) == (-1, -1)  # never heard
+
+    def gps(fix: int, sats: int) -> object:
+        return mavlink2.MAVLink_gps_raw_int_message(0, fix, 0, 0, 0, 80, 120, 0, 0, sats)
+
+    feed(fleet, 0, mk(1), gps(mavlink2.GPS_FIX_TYPE_3D_FIX, 11))
+    assert (fleet.gps_fix[0], fleet.gps_satellites[0]) == (3, 11)
+    feed(fleet, 0, mk(1, seq=1), gps(mavlink2.GPS_FIX_TYPE_2D_FIX, 255))  # 255: unknown
+    assert (fleet.gps_fix[0], fleet.gps_satellites[0]) == (2, -1)
 
 
 def test_supervisor_drops_each_reason_once() -> None:
