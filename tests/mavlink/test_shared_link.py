@@ -56,13 +56,20 @@ async def stub_on_one_port(n: int = 3, **config: Any) -> AsyncIterator[tuple[Stu
             await swarm.close()
 
 
+async def located(swarm: Swarm, i: int) -> None:
+    """Vehicle ``i`` answered on its link and its position is known in the mission frame."""
+    await bringup.connect(swarm, i, 10.0)
+    await bringup.request_state(swarm, i)
+    assert await bringup.until(swarm, lambda: bool(swarm.fleet.located[i]), 10.0)
+
+
 async def test_one_socket_serves_every_vehicle_of_the_link() -> None:
     """One endpoint for the link; each vehicle's telemetry lands in its own row, and
     each is answered at the address its datagrams come from (its own stub socket)."""
     async with stub_on_one_port() as (stub, swarm):
         assert len(swarm.endpoints) == 1 and swarm.endpoints[0].shared
         assert [c.peer for c in swarm.conns] == [f"127.0.0.1:{p}" for p in stub.local_ports]
-        await asyncio.gather(*(bringup.healthy(swarm, i, 10.0) for i in range(3)))
+        await asyncio.gather(*(located(swarm, i) for i in range(3)))
         truth = stub.truth()["vehicles"]
         # within the 1e-7° (~1 cm) resolution of the origin's latitude and longitude
         truth_en = [v["position"][:2] for v in truth]
