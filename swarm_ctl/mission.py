@@ -274,6 +274,9 @@ class FlightSettings(_Model):
     0 = off) with MAV_CMD_SET_MESSAGE_INTERVAL, as a swarm GCS must on a shared radio.
     ``px4_params`` are set on every vehicle before arming (PARAM_SET, verified), e.g.
     MPC_XY_VEL_MAX and MPC_ACC_HOR_MAX so the vehicles can follow ``limits``.
+    ``response_time`` is the time constant τ with which the vehicles' velocity loop
+    follows a setpoint; the law acts on p + τ·v, where each vehicle is going
+    (docs/control-law.md). 0.25 s is the bundled stub's; PX4 is in docs/px4-behaviour.md.
     """
 
     altitude: Positive = 10.0
@@ -287,6 +290,7 @@ class FlightSettings(_Model):
     min_vehicles: Annotated[int, Field(ge=1)] = 2
     min_separation: Positive | None = None
     max_climb: Positive = 3.0
+    response_time: Annotated[float, Field(ge=0.0, le=5.0)] = 0.25
     connect_timeout: Positive = 30.0
     timeout: Positive = 600.0
     telemetry_rates: dict[str, NonNegative] = {}

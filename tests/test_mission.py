@@ -88,9 +88,9 @@ def test_field_errors_name_the_field(
 
 
 def test_repulsion_damping_reaches_the_core(tmp_path: Path) -> None:
-    assert load_mission(write(tmp_path, BASE)).control_params.repulsion_damping == "relative"
-    radial = with_("gains.repulsion_damping", "radial")
-    assert load_mission(write(tmp_path, radial)).control_params.repulsion_damping == "radial"
+    assert load_mission(write(tmp_path, BASE)).control_params.repulsion_damping == "radial"
+    relative = with_("gains.repulsion_damping", "relative")
+    assert load_mission(write(tmp_path, relative)).control_params.repulsion_damping == "relative"
 
 
 def test_file_defaults_are_the_cores(tmp_path: Path) -> None:

@@ -23,6 +23,7 @@ from swarm_ctl.control.geometry import (
     leader_node_index,
 )
 from swarm_ctl.control.law import (
+    FORMATION_DWELL,
     FORMATION_TOLERANCE,
     TERMS,
     Controller,
@@ -41,6 +42,7 @@ from swarm_ctl.control.params import Circle, ControlParams, Obstacle, Polyline
 __all__ = [
     "ADVANCE",
     "BRANCH_NAMES",
+    "FORMATION_DWELL",
     "FORMATION_TOLERANCE",
     "FREE",
     "HOLD",

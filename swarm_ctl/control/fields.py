@@ -25,6 +25,7 @@ BoolArray = NDArray[np.bool_]
 #: ~8,000 at 128); above, a uniform grid of r_r cells finds the pairs, so the cost
 #: stays O(N log N + pairs).
 DENSE_MAX = 128
+ESCAPE = 2.0
 #: Distances are clamped to this fraction of the field radius, so that coincident
 #: points give a large finite push instead of inf/NaN (the saturation caps it anyway).
 MIN_DIST_FRACTION = 1e-4
@@ -281,6 +282,7 @@ def obstacle_fields(
     n = z.shape[0]
     repel = np.empty(n, dtype=np.complex128)
     rotation = np.empty(n, dtype=np.complex128)
+    normals = np.empty(n, dtype=np.complex128)
     acted = obstacle_kernel(
         np.ascontiguousarray(z, dtype=np.complex128),
         np.ascontiguousarray(v, dtype=np.complex128),
@@ -297,6 +299,7 @@ def obstacle_fields(
         params.k_rotation,
         repel,
         rotation,
+        normals,
     )
     return (repel, rotation) if acted else (None, None)
 
@@ -318,10 +321,12 @@ def obstacle_kernel(
     w: float,
     repel: ComplexArray,
     rotation: ComplexArray,
+    normal_sum: ComplexArray,
 ) -> bool:
     """:func:`obstacle_fields` into ``repel`` and ``rotation`` (zero for inactive
-    robots) with range r^β, gains k1, k2, damping kv and rotation w. True if any robot
-    is within range."""
+    robots) with range r^β, gains k1, k2, damping kv and rotation w; ``normal_sum`` gets
+    the sum of the unit normals n^o of the obstacles in range. True if any robot is
+    within range."""
     n_obstacles = centers.shape[0] + seg_a.shape[0]
     acted = False
     for i in range(z.shape[0]):
@@ -338,5 +343,42 @@ def obstacle_kernel(
                     count += 1
         repel[i] = push - kv * count * v[i]  # eq. 16, damping opposing v_i − v_o
         rotation[i] = -1j * w * normals
+        normal_sum[i] = normals
         acted |= count > 0
     return acted
+
+
+@kernel
+def escape_kernel(goal: ComplexArray, rotation: ComplexArray, receivers: BoolArray) -> None:
+    """Raise each receiving robot's rotational gain w so that the tangential part of
+    its goal pull (``goal``, Algorithm 1's term) never opposes the rotational field.
+
+    With a constant w the node pull of a free robot (k_i3 = 9 against w = 10) cancels
+    the slide along a wall that leads away from its node, and the robot sits inside a
+    U for minutes (docs/control-law.md, "Escaping along a wall").
+    """
+    for i in range(goal.shape[0]):
+        turn = rotation[i]
+        if receivers[i] and turn != 0j:
+            tangent = turn / abs(turn)
+            along = (goal[i] * tangent.conjugate()).real
+            if along < 0.0:
+                rotation[i] = turn - ESCAPE * along * tangent
+
+
+@kernel
+def yield_kernel(repulsion: ComplexArray, normal_sum: ComplexArray, receivers: BoolArray) -> None:
+    """Drop the part of each receiving robot's inter-robot repulsion that pushes it into
+    the obstacles in range (``normal_sum`` points away from them).
+
+    Robots are soft and obstacles are hard: without this, a robot between a wall and a
+    neighbour that does not yield (the leader feels no repulsion, eq. 21) is pressed
+    onto the wall (docs/control-law.md, "Walls before neighbours").
+    """
+    for i in range(repulsion.shape[0]):
+        away = normal_sum[i]
+        if receivers[i] and away != 0j:
+            unit = away / abs(away)
+            into = (repulsion[i] * unit.conjugate()).real
+            if into < 0.0:
+                repulsion[i] -= into * unit

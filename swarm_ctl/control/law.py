@@ -27,8 +27,10 @@ from swarm_ctl.control.fields import (
     _approach_error,
     _orientation,
     _target_attraction,
+    escape_kernel,
     obstacle_kernel,
     repulsion_kernel,
+    yield_kernel,
 )
 from swarm_ctl.control.geometry import (
     ObstacleSet,
@@ -80,6 +82,9 @@ TERMS = ("node", "repulsion", "obstacle", "rotation", "target", "orientation")
 #: The formation counts as reached when every node is owned by a robot within this
 #: fraction of d of it, and as lost again beyond twice that (hysteresis).
 FORMATION_TOLERANCE = 0.1
+#: ... and only once that has held for this long [s]: robots passing through their
+#: nodes on the way in (the line still braking behind the leader) are not a formation.
+FORMATION_DWELL = 2.0
 
 
 @dataclass(frozen=True)
@@ -105,6 +110,7 @@ class ControllerMemory:
 
     leader: LeaderMemory = field(default_factory=LeaderMemory)
     formed: bool = False
+    within_since: float = math.inf  # start of the current run of error ≤ tolerance
 
 
 class StepResult(NamedTuple):
@@ -261,11 +267,11 @@ class Controller:
             z, v, active, leader, self._packed,
             obstacles.centers, obstacles.radii, obstacles.seg_a, obstacles.seg_ab, obstacles.inv_ab,
         )  # fmt: skip
-        formed, fevents = _formation_events(memory.formed, error, t, self.params)
-        if lmem is memory.leader and formed == memory.formed:
+        formed, since, fevents = _formation_events(memory, error, t, self.params)
+        if lmem is memory.leader and formed == memory.formed and since == memory.within_since:
             new_memory = memory
         else:
-            new_memory = ControllerMemory(lmem, formed)
+            new_memory = ControllerMemory(lmem, formed, since)
         result = StepResult(
             u=to_xy(rows[ROW_U]),
             terms=Terms(rows[: len(TERMS)]),
@@ -331,6 +337,7 @@ def law_kernel(
     )  # fmt: skip
     receivers = active.copy()
     receivers[leader] = False
+    normals = np.empty(n, dtype=np.complex128)
     repulsion_kernel(
         z, v, receivers, packed[P_REP_RADIUS],
         packed[P_K_REP1], packed[P_K_REP2], packed[P_KD_REP], packed[P_RADIAL] > 0.5, rows[1],
@@ -338,8 +345,10 @@ def law_kernel(
     obstacle_kernel(
         z, v, active, centers, radii, seg_a, seg_ab, inv_ab,
         packed[P_OBS_RANGE], packed[P_K_OBS1], packed[P_K_OBS2], packed[P_KD_OBS], packed[P_K_ROT],
-        rows[2], rows[3],
+        rows[2], rows[3], normals,
     )  # fmt: skip
+    escape_kernel(rows[0], rows[3], receivers)
+    yield_kernel(rows[1], normals, receivers)
     rows[4, leader] = _target_attraction(
         zl, vl, zt, packed[P_K_TARGET], packed[P_KD_TARGET], packed[P_REACH]
     )
@@ -385,14 +394,21 @@ def _idle(n: int) -> StepResult:
 
 
 def _formation_events(
-    formed: bool, error: float, t: float, params: ControlParams
-) -> tuple[bool, tuple[Event, ...]]:
+    memory: ControllerMemory, error: float, t: float, params: ControlParams
+) -> tuple[bool, float, tuple[Event, ...]]:
+    """(formed, within_since, events): reached after FORMATION_DWELL within tolerance,
+    lost beyond twice the tolerance."""
     tol = FORMATION_TOLERANCE * params.spacing
-    if not formed and error <= tol:
-        return True, (FormationReached(t),)
-    if formed and error > 2.0 * tol:
-        return False, (FormationLost(t),)
-    return formed, ()
+    if memory.formed:
+        if error > 2.0 * tol:
+            return False, math.inf, (FormationLost(t),)
+        return True, memory.within_since, ()
+    if not error <= tol:
+        return False, math.inf, ()
+    since = min(memory.within_since, t)
+    if t - since >= FORMATION_DWELL - 1e-9:
+        return True, since, (FormationReached(t),)
+    return False, since, ()
 
 
 @lru_cache(maxsize=16)

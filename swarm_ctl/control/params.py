@@ -81,7 +81,7 @@ class ControlParams:
     # inter-robot damping (eq. 9): "relative" damps the whole relative velocity, as the
     # paper writes it; "radial" only its component along the line between the two
     # robots (the closing speed), so robots sliding past each other feel no friction
-    repulsion_damping: RepulsionDamping = "relative"
+    repulsion_damping: RepulsionDamping = "radial"
 
     @property
     def repulsion_radius(self) -> float:

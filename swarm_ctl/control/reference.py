@@ -10,6 +10,7 @@ from __future__ import annotations
 import itertools
 import math
 
+from swarm_ctl.control.fields import ESCAPE
 from swarm_ctl.control.params import Circle, ControlParams, Polyline
 
 Vec = tuple[float, float]
@@ -82,7 +83,7 @@ def reference_law(
     n = len(pos)
     members = [i for i in range(n) if active[i]]
     nodes, lead = _nodes(pos[leader], len(members), params)
-    ra, rr, rb = params.active_radius, params.repulsion_radius, params.obstacle_range
+    ra, rb = params.active_radius, params.obstacle_range
     vl = vel[leader]
     # Definition 1/2: which robots are inside which active circle; closest one owns it
     owner: dict[int, int] = {lead: leader}
@@ -102,46 +103,26 @@ def reference_law(
         if not active[i]:
             u.append((0.0, 0.0))
             continue
-        fx, fy = 0.0, 0.0
+        g, r = (0.0, 0.0), (0.0, 0.0)  # goal pull (node or target), repulsion
         if i == leader:
-            fx, fy = _leader_terms(pos[i], vel[i], params)
+            g = _leader_terms(pos[i], vel[i], params)
         else:
-            j = inside_node.get(i, -1)
-            if j >= 0 and owner.get(j) == i:
-                pred = j - (1 if j > lead else -1 if j < lead else 0)
-                goal, gain = (
-                    (j, params.k_node_hold) if pred in owner else (pred, params.k_node_advance)
-                )
-                e = _sub(pos[i], nodes[goal])
-                fx, fy = -gain * e[0], -gain * e[1]
-            else:
-                free = [j for j in range(len(nodes)) if j not in owner]
-                goal = min(free, key=lambda j: _norm(_sub(pos[i], nodes[j])))
-                e = _sub(pos[i], nodes[goal])
-                en = _norm(e)
-                fx, fy = -params.k_node_free * e[0] / en, -params.k_node_free * e[1] / en
-            fx -= params.k_damp_node * (vel[i][0] - vl[0])
-            fy -= params.k_damp_node * (vel[i][1] - vl[1])
-            for k in range(n):
-                if k == i:
-                    continue
-                rel = _sub(pos[i], pos[k])
-                dist = _norm(rel)
-                if dist <= rr:
-                    mag = _radial(dist, rr, params.k_rep1, params.k_rep2)
-                    dvx, dvy = vel[i][0] - vel[k][0], vel[i][1] - vel[k][1]
-                    if params.repulsion_damping == "radial":
-                        ux, uy = rel[0] / dist, rel[1] / dist
-                        closing = dvx * ux + dvy * uy
-                        dvx, dvy = closing * ux, closing * uy
-                    fx += mag * rel[0] / dist - params.k_damp_rep * dvx
-                    fy += mag * rel[1] / dist - params.k_damp_rep * dvy
+            g = _node_pull(i, pos, vel[i], vl, nodes, inside_node, owner, lead, params)
+            r = _repulsion(i, pos, vel, params)
+        o, normal = (0.0, 0.0), (0.0, 0.0)  # obstacle push with damping, Σ n^o
         for obstacle in params.obstacles:
             dist, (nx, ny) = _closest_on_obstacle(pos[i], obstacle)
             if dist <= rb:
                 mag = _radial(max(dist, 1e-4 * rb), rb, params.k_obs1, params.k_obs2)
-                fx += mag * nx + params.k_rotation * ny - params.k_damp_obs * vel[i][0]
-                fy += mag * ny - params.k_rotation * nx - params.k_damp_obs * vel[i][1]
+                o = (o[0] + mag * nx - params.k_damp_obs * vel[i][0],
+                     o[1] + mag * ny - params.k_damp_obs * vel[i][1])  # fmt: skip
+                normal = (normal[0] + nx, normal[1] + ny)
+        rot = (params.k_rotation * normal[1], -params.k_rotation * normal[0])
+        if i != leader and normal != (0.0, 0.0):
+            rot = _escape(g, rot)
+            r = _yield(r, normal)
+        fx = g[0] + r[0] + o[0] + rot[0]
+        fy = g[1] + r[1] + o[1] + rot[1]
         norm = math.hypot(fx, fy)
         if norm > params.max_accel:
             fx, fy = fx * params.max_accel / norm, fy * params.max_accel / norm
@@ -162,3 +143,72 @@ def _leader_terms(p: Vec, v: Vec, params: ControlParams) -> Vec:
     fx += -params.k_orientation * (p[0] - bx) - params.k_damp_target * v[0]
     fy += -params.k_orientation * (p[1] - by) - params.k_damp_target * v[1]
     return fx, fy
+
+
+def _node_pull(
+    i: int,
+    pos: list[Vec],
+    v: Vec,
+    vl: Vec,
+    nodes: list[Vec],
+    inside_node: dict[int, int],
+    owner: dict[int, int],
+    lead: int,
+    params: ControlParams,
+) -> Vec:
+    """Algorithm 1 for follower i, with its damping toward the leader's velocity."""
+    j = inside_node.get(i, -1)
+    if j >= 0 and owner.get(j) == i:
+        pred = j - (1 if j > lead else -1 if j < lead else 0)
+        goal, gain = (j, params.k_node_hold) if pred in owner else (pred, params.k_node_advance)
+        e = _sub(pos[i], nodes[goal])
+        fx, fy = -gain * e[0], -gain * e[1]
+    else:
+        free = [j for j in range(len(nodes)) if j not in owner]
+        goal = min(free, key=lambda j: _norm(_sub(pos[i], nodes[j])))
+        e = _sub(pos[i], nodes[goal])
+        en = _norm(e)
+        fx, fy = -params.k_node_free * e[0] / en, -params.k_node_free * e[1] / en
+    return fx - params.k_damp_node * (v[0] - vl[0]), fy - params.k_damp_node * (v[1] - vl[1])
+
+
+def _repulsion(i: int, pos: list[Vec], vel: list[Vec], params: ControlParams) -> Vec:
+    """Eq. 7–9 on robot i from every other robot within r_r."""
+    fx, fy = 0.0, 0.0
+    for k in range(len(pos)):
+        if k == i:
+            continue
+        rel = _sub(pos[i], pos[k])
+        dist = _norm(rel)
+        if dist <= params.repulsion_radius:
+            mag = _radial(dist, params.repulsion_radius, params.k_rep1, params.k_rep2)
+            dvx, dvy = vel[i][0] - vel[k][0], vel[i][1] - vel[k][1]
+            if params.repulsion_damping == "radial":
+                ux, uy = rel[0] / dist, rel[1] / dist
+                closing = dvx * ux + dvy * uy
+                dvx, dvy = closing * ux, closing * uy
+            fx += mag * rel[0] / dist - params.k_damp_rep * dvx
+            fy += mag * rel[1] / dist - params.k_damp_rep * dvy
+    return fx, fy
+
+
+def _escape(goal: Vec, rot: Vec) -> Vec:
+    """The rotational field, raised by ESCAPE times the goal pull's opposing part."""
+    norm = _norm(rot)
+    if norm == 0.0:
+        return rot
+    tx, ty = rot[0] / norm, rot[1] / norm
+    along = goal[0] * tx + goal[1] * ty
+    if along >= 0.0:
+        return rot
+    return rot[0] - ESCAPE * along * tx, rot[1] - ESCAPE * along * ty
+
+
+def _yield(rep: Vec, normal: Vec) -> Vec:
+    """The repulsion without its part toward the obstacles (``normal`` points away)."""
+    norm = _norm(normal)
+    nx, ny = normal[0] / norm, normal[1] / norm
+    into = rep[0] * nx + rep[1] * ny
+    if into >= 0.0:
+        return rep
+    return rep[0] - into * nx, rep[1] - into * ny

@@ -74,7 +74,9 @@ class Flight:
         self.params = mission.control_params
         self.dt = 1.0 / self.settings.control_rate
         self.envelope = envelope.Envelope.from_mission(mission)
-        self.tick = FormationTick(self.params, self.envelope, self.dt)
+        self.tick = FormationTick(
+            self.params, self.envelope, self.dt, lead=self.settings.response_time
+        )
         self.interventions = envelope.InterventionMonitor(swarm.vehicle_ids)
         n = self.fleet.n
         self.ready = np.zeros(n, bool)  # passed pre-flight
@@ -288,7 +290,8 @@ class Flight:
 
     def _formation_tick(self, t: float, pos: FloatArray, alt: FloatArray, dt: float) -> None:
         vz = self._altitude_rate(alt)
-        tick = self.tick.step(t, pos, alt, self.v_cmd, vz, self.vz_cmd, self.active)
+        vel = self.fleet.vel
+        tick = self.tick.step(t, pos, alt, self.v_cmd, vz, self.vz_cmd, self.active, vel)
         assert tick.envelope is not None  # the flight always has one
         self._send(tick.envelope)
         self.last = tick

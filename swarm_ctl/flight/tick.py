@@ -35,12 +35,20 @@ class TickResult(NamedTuple):
 
 
 class FormationTick:
-    """The control law, its memory and the envelope of one mission, stepped per period."""
+    """The control law, its memory and the envelope of one mission, stepped per period.
 
-    def __init__(self, params: ControlParams, env: Envelope | None, dt: float) -> None:
+    ``lead`` is the vehicles' velocity time constant τ: the law acts on p + τ·v, where
+    each vehicle's velocity loop is taking it, instead of on the position it has left
+    behind (docs/control-law.md, "Acting on where the vehicles are going").
+    """
+
+    def __init__(
+        self, params: ControlParams, env: Envelope | None, dt: float, lead: float = 0.0
+    ) -> None:
         self.params = params
         self.envelope = env
         self.dt = dt
+        self.lead = lead
         self.controller = Controller(params)
         self.memory: ControllerMemory = self.controller.initial_memory()
 
@@ -53,21 +61,33 @@ class FormationTick:
         vz_request: FloatArray,
         vz_prev: FloatArray,
         active: BoolArray,
+        vel: FloatArray | None = None,
         damping_velocity: FloatArray | None = None,
     ) -> TickResult:
-        """Setpoints for every vehicle at time ``t`` from measured ``pos`` and ``alt``.
+        """Setpoints for every vehicle at time ``t`` from measured ``pos``, ``vel``, ``alt``.
 
         ``v_prev``/``vz_prev`` are the setpoints sent last period: the law damps on
         ``v_prev`` (see docs/control-law.md) unless ``damping_velocity`` is given, the
         setpoint rule integrates from it, and the envelope limits the change from it.
+        The law sees ``pos + lead·vel`` (``vel`` None or unknown: ``pos``); the envelope
+        judges the measured ``pos``.
         """
         damping = v_prev if damping_velocity is None else damping_velocity
-        law, self.memory = self.controller.step(self.memory, pos, damping, active, t)
+        ahead = predict(pos, vel, self.lead)
+        law, self.memory = self.controller.step(self.memory, ahead, damping, active, t)
         v = integrate_setpoint(v_prev, law.u, self.dt, self.params)
         if self.envelope is None:
             return TickResult(law, v, vz_request, None)
         out = envelope.apply(self.envelope, pos, alt, v, vz_request, v_prev, vz_prev, self.dt)
         return TickResult(law, out.v, out.vz, out)
+
+
+def predict(pos: FloatArray, vel: FloatArray | None, lead: float) -> FloatArray:
+    """p + τ·v: for a velocity loop that follows its setpoint with a first-order lag τ,
+    the position an ideal double integrator driven by the same setpoints would have."""
+    if vel is None or lead == 0.0:
+        return pos
+    return pos + lead * np.nan_to_num(vel)
 
 
 def altitude_rate(alt_setpoint: FloatArray, alt: FloatArray, max_climb: float) -> FloatArray:

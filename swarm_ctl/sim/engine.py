@@ -90,6 +90,7 @@ def simulate(
     *,
     output_interval: float = 0.1,
     lag: float = 0.0,
+    lead: float | None = None,
     damping: str = "command",
     drops: Mapping[int, float] | None = None,
     start_velocity: FloatArray | None = None,
@@ -101,6 +102,8 @@ def simulate(
 
     damping: which velocity the core's damping terms see — ``"command"`` (v_cmd, the
     default and what the flight controller does) or ``"measured"`` (for comparison).
+    lead: how far ahead the law looks (p + lead·v, see :class:`FormationTick`); None:
+    ``lag``, the controller knowing its vehicles' time constant as ``fly`` does.
     drops: vehicle row → the time it is lost; from then on it is inactive and coasts to
     a stop (as if hovering after a failsafe), still physically present.
     envelope: the safety envelope every setpoint passes, as in ``fly`` (None: the bare
@@ -111,7 +114,7 @@ def simulate(
         raise ValueError(f"damping must be one of {DAMPING_SOURCES}, not {damping!r}")
     if dt <= 0 or duration < 0 or lag < 0:
         raise ValueError("dt must be > 0, duration and lag >= 0")
-    tick = FormationTick(params, envelope, dt)
+    tick = FormationTick(params, envelope, dt, lead=lag if lead is None else lead)
     n = start.shape[0]
     alt = np.zeros(n) if altitudes is None else np.asarray(altitudes, dtype=np.float64)
     no_climb = np.zeros(n)
@@ -135,7 +138,7 @@ def simulate(
         t = k * dt
         if dropping:
             active = t < drop_at
-        out = tick.step(t, pos, alt, v_cmd, no_climb, no_climb, active, damp_source)
+        out = tick.step(t, pos, alt, v_cmd, no_climb, no_climb, active, vel, damp_source)
         res = out.law
         if res.events:
             events.extend(res.events)

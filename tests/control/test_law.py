@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from swarm_ctl.control import (
+    FORMATION_DWELL,
     TERMS,
     Circle,
     Controller,
@@ -101,16 +102,39 @@ def test_unknown_positions_are_ignored(params: Params, xy: Points) -> None:
     assert res.nodes.shape == (2, 2)
 
 
-def test_formation_reached_event_when_every_node_is_taken(params: Params, xy: Points) -> None:
+def test_formation_reached_once_every_node_has_been_taken_for_the_dwell(
+    params: Params, xy: Points
+) -> None:
     p = params(target=(700.0, 350.0))
     ctrl = Controller(p)
     nodes_pos = xy((400, 350), (400, 410), (400, 470))
-    res, mem = ctrl.step(ctrl.initial_memory(), nodes_pos, np.zeros((3, 2)), np.ones(3, bool), 0.0)
+    still, every = np.zeros((3, 2)), np.ones(3, bool)
+    res, mem = ctrl.step(ctrl.initial_memory(), nodes_pos, still, every, 0.0)
     assert res.formation_error == pytest.approx(0.0, abs=1e-9)
-    assert any(isinstance(e, FormationReached) for e in res.events)
-    assert mem.formed
     np.testing.assert_allclose(res.nodes, nodes_pos, atol=1e-9)
     assert res.node_of.tolist() == [0, 1, 2]
+    assert not mem.formed  # within tolerance, not yet for long enough
+    assert not any(isinstance(e, FormationReached) for e in res.events)
+    res, mem = ctrl.step(mem, nodes_pos, still, every, FORMATION_DWELL - 0.05)
+    assert not mem.formed
+    res, mem = ctrl.step(mem, nodes_pos, still, every, FORMATION_DWELL)
+    assert mem.formed and res.events == (FormationReached(FORMATION_DWELL),)
+
+
+def test_passing_through_the_nodes_is_not_a_formation(params: Params, xy: Points) -> None:
+    """A line that is within tolerance for a moment (robots braking through their
+    nodes) and then out again never reports reached: the dwell restarts."""
+    p = params(target=(700.0, 350.0))
+    ctrl = Controller(p)
+    on = xy((400, 350), (400, 410), (400, 470))
+    off = xy((400, 350), (400, 410), (400, 480))  # 10 m out: beyond 0.1·d = 6 m
+    still, every = np.zeros((3, 2)), np.ones(3, bool)
+    mem = ctrl.initial_memory()
+    events = []
+    for k, pos in enumerate([on] * 30 + [off] + [on] * 30):  # 1.5 s, out, 1.5 s
+        res, mem = ctrl.step(mem, pos, still, every, k * 0.05)
+        events += res.events
+    assert not mem.formed and not any(isinstance(e, FormationReached) for e in events)
 
 
 def _random_states(
