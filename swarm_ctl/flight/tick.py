@@ -45,6 +45,7 @@ class FormationTick:
     def __init__(
         self, params: ControlParams, env: Envelope | None, dt: float, lead: float = 0.0
     ) -> None:
+        # lead: the default look-ahead; step(lead=...) gives one per vehicle instead
         self.params = params
         self.envelope = env
         self.dt = dt
@@ -63,17 +64,18 @@ class FormationTick:
         active: BoolArray,
         vel: FloatArray | None = None,
         damping_velocity: FloatArray | None = None,
+        lead: FloatArray | None = None,
     ) -> TickResult:
         """Setpoints for every vehicle at time ``t`` from measured ``pos``, ``vel``, ``alt``.
 
         ``v_prev``/``vz_prev`` are the setpoints sent last period: the law damps on
         ``v_prev`` (see docs/control-law.md) unless ``damping_velocity`` is given, the
         setpoint rule integrates from it, and the envelope limits the change from it.
-        The law sees ``pos + lead·vel`` (``vel`` None or unknown: ``pos``); the envelope
-        judges the measured ``pos``.
+        The law sees ``pos + lead·vel`` (``vel`` None or unknown: ``pos``; ``lead`` (N,)
+        per vehicle, default the tick's own); the envelope judges the measured ``pos``.
         """
         damping = v_prev if damping_velocity is None else damping_velocity
-        ahead = predict(pos, vel, self.lead)
+        ahead = predict(pos, vel, self.lead if lead is None else lead)
         law, self.memory = self.controller.step(self.memory, ahead, damping, active, t)
         v = integrate_setpoint(v_prev, law.u, self.dt, self.params)
         if self.envelope is None:
@@ -82,12 +84,18 @@ class FormationTick:
         return TickResult(law, out.v, out.vz, out)
 
 
-def predict(pos: FloatArray, vel: FloatArray | None, lead: float) -> FloatArray:
+def predict(pos: FloatArray, vel: FloatArray | None, lead: float | FloatArray) -> FloatArray:
     """p + τ·v: for a velocity loop that follows its setpoint with a first-order lag τ,
-    the position an ideal double integrator driven by the same setpoints would have."""
-    if vel is None or lead == 0.0:
+    the position an ideal double integrator driven by the same setpoints would have
+    (``lead`` a scalar or one per vehicle: τ plus how late the state and setpoint are)."""
+    if vel is None:
         return pos
-    return pos + lead * np.nan_to_num(vel)
+    ahead = np.asarray(lead, dtype=np.float64)
+    if ahead.ndim == 0:
+        if float(ahead) == 0.0:
+            return pos
+        return pos + float(ahead) * np.nan_to_num(vel)
+    return pos + ahead[:, None] * np.nan_to_num(vel)
 
 
 def altitude_rate(alt_setpoint: FloatArray, alt: FloatArray, max_climb: float) -> FloatArray:

@@ -37,6 +37,10 @@ ORIGIN_REPORTED = 2  # GPS_GLOBAL_ORIGIN: preferred, it is the projection refere
 _TURN_STEP = 1.0  # m, central-difference step for the convergence angle
 
 
+#: How far one longer TIMESYNC round trip moves the estimate toward itself.
+RTT_RISE = 0.1
+
+
 def _nan(n: int, *shape: int) -> FloatArray:
     return np.full((n, *shape), np.nan)
 
@@ -235,8 +239,12 @@ class FleetState:
 
     def _timesync(self, i: int, msg: Any, now: float) -> None:
         # Our request carried ts1 = our monotonic ns; the answer echoes it with tc1 ≠ 0.
+        # A sample can only be too long (a stall of ours or of the vehicle adds to it):
+        # the estimate follows a shorter sample at once and a longer one by a tenth.
         if msg.tc1 != 0 and msg.ts1 > 0:
-            self.rtt[i] = max(0.0, now - msg.ts1 / 1e9)
+            sample = max(0.0, now - msg.ts1 / 1e9)
+            old = self.rtt[i]
+            self.rtt[i] = sample if not old <= sample else old + RTT_RISE * (sample - old)
 
     # -- derived views -----------------------------------------------------------------
 
