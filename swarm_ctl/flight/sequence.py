@@ -290,8 +290,10 @@ class Flight:
 
     def _formation_tick(self, t: float, pos: FloatArray, alt: FloatArray, dt: float) -> None:
         vz = self._altitude_rate(alt)
-        vel, lead = self.fleet.vel, self._look_ahead(t)
-        tick = self.tick.step(t, pos, alt, self.v_cmd, vz, self.vz_cmd, self.active, vel, lead=lead)
+        vel, delay = self.fleet.vel, self._delay(t)
+        tick = self.tick.step(
+            t, pos, alt, self.v_cmd, vz, self.vz_cmd, self.active, vel, delay=delay
+        )
         assert tick.envelope is not None  # the flight always has one
         self._send(tick.envelope)
         self.last = tick
@@ -302,15 +304,15 @@ class Flight:
             self._last_states = t
             self._log_states(t, pos, tick.law.leader)
 
-    def _look_ahead(self, now: float) -> FloatArray:
-        """How far ahead the law looks for each vehicle: its velocity loop's τ, plus the
-        age of its position sample and the link's round trip (the sample left the
-        vehicle half a trip before it arrived; our setpoint lands half a trip after we
-        send it). Both delays are capped at link_timeout."""
+    def _delay(self, now: float) -> FloatArray:
+        """How late each vehicle's state is by the time our setpoint reaches it: the age
+        of its position sample plus the link's round trip (the sample left the vehicle
+        half a trip before it arrived; our setpoint lands half a trip after we send
+        it), each capped at link_timeout."""
         cap = self.settings.link_timeout
         age = np.clip(now - self.fleet.local_heard, 0.0, cap)
         rtt = np.clip(np.nan_to_num(self.fleet.rtt, nan=0.0), 0.0, cap)
-        return self.settings.response_time + age + rtt
+        return age + rtt
 
     def _send(self, out: envelope.EnvelopeResult) -> None:
         self.v_cmd = np.where(self.active[:, None], out.v, 0.0)

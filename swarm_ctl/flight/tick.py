@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 
 from swarm_ctl.control import Controller, ControllerMemory, ControlParams, StepResult
 from swarm_ctl.control import velocity_setpoint as integrate_setpoint
+from swarm_ctl.flight.predict import Predictor
 from swarm_ctl.safety import envelope
 from swarm_ctl.safety.envelope import Envelope, EnvelopeResult
 
@@ -37,19 +38,18 @@ class TickResult(NamedTuple):
 class FormationTick:
     """The control law, its memory and the envelope of one mission, stepped per period.
 
-    ``lead`` is the vehicles' velocity time constant τ: the law acts on p + τ·v, where
-    each vehicle's velocity loop is taking it, instead of on the position it has left
-    behind (docs/control-law.md, "Acting on where the vehicles are going").
+    ``lead`` is the vehicles' velocity time constant τ: the law acts on where each
+    vehicle is going (:class:`~swarm_ctl.flight.predict.Predictor`), not on the position
+    it has left behind (docs/control-law.md, "Acting on where the vehicles are going").
     """
 
     def __init__(
         self, params: ControlParams, env: Envelope | None, dt: float, lead: float = 0.0
     ) -> None:
-        # lead: the default look-ahead; step(lead=...) gives one per vehicle instead
         self.params = params
         self.envelope = env
         self.dt = dt
-        self.lead = lead
+        self.predictor = Predictor(lead, dt)
         self.controller = Controller(params)
         self.memory: ControllerMemory = self.controller.initial_memory()
 
@@ -64,38 +64,26 @@ class FormationTick:
         active: BoolArray,
         vel: FloatArray | None = None,
         damping_velocity: FloatArray | None = None,
-        lead: FloatArray | None = None,
+        delay: FloatArray | None = None,
     ) -> TickResult:
         """Setpoints for every vehicle at time ``t`` from measured ``pos``, ``vel``, ``alt``.
 
         ``v_prev``/``vz_prev`` are the setpoints sent last period: the law damps on
         ``v_prev`` (see docs/control-law.md) unless ``damping_velocity`` is given, the
         setpoint rule integrates from it, and the envelope limits the change from it.
-        The law sees ``pos + lead·vel`` (``vel`` None or unknown: ``pos``; ``lead`` (N,)
-        per vehicle, default the tick's own); the envelope judges the measured ``pos``.
+        The law sees the predicted positions (``vel`` None: ``pos``; ``delay`` (N,): each
+        vehicle's sample age plus round trip, None: no delay); the envelope judges the
+        measured ``pos``.
         """
         damping = v_prev if damping_velocity is None else damping_velocity
-        ahead = predict(pos, vel, self.lead if lead is None else lead)
+        self.predictor.record(v_prev)
+        ahead = self.predictor.predict(pos, vel, delay)
         law, self.memory = self.controller.step(self.memory, ahead, damping, active, t)
         v = integrate_setpoint(v_prev, law.u, self.dt, self.params)
         if self.envelope is None:
             return TickResult(law, v, vz_request, None)
         out = envelope.apply(self.envelope, pos, alt, v, vz_request, v_prev, vz_prev, self.dt)
         return TickResult(law, out.v, out.vz, out)
-
-
-def predict(pos: FloatArray, vel: FloatArray | None, lead: float | FloatArray) -> FloatArray:
-    """p + τ·v: for a velocity loop that follows its setpoint with a first-order lag τ,
-    the position an ideal double integrator driven by the same setpoints would have
-    (``lead`` a scalar or one per vehicle: τ plus how late the state and setpoint are)."""
-    if vel is None:
-        return pos
-    ahead = np.asarray(lead, dtype=np.float64)
-    if ahead.ndim == 0:
-        if float(ahead) == 0.0:
-            return pos
-        return pos + float(ahead) * np.nan_to_num(vel)
-    return pos + ahead[:, None] * np.nan_to_num(vel)
 
 
 def altitude_rate(alt_setpoint: FloatArray, alt: FloatArray, max_climb: float) -> FloatArray:

@@ -1,0 +1,73 @@
+"""Where each vehicle will be when a setpoint computed now reaches it (pure, no I/O).
+
+A vehicle's velocity loop follows the setpoint with a first-order lag τ, and the link
+delays both ways: its position sample is ``age`` old when we read it and left the
+vehicle half a round trip before that; our setpoint lands half a round trip after we
+send it. For the lag, p + τ·v is exactly the position of the ideal double integrator the
+law was designed for; for the delay, that position moves on by the setpoints we sent
+meanwhile, which we know (a Smith predictor). docs/control-law.md, "Acting on where the
+vehicles are going", derives both.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+#: Delays longer than this [s] are cut to it (a vehicle silent for that long has left
+#: the formation anyway, flight.link_timeout).
+MAX_DELAY = 3.0
+
+
+class Predictor:
+    """The setpoints sent over the last :data:`MAX_DELAY` seconds, and the prediction."""
+
+    def __init__(self, tau: float, dt: float) -> None:
+        self.tau = tau
+        self.dt = dt
+        self._slots = math.ceil(MAX_DELAY / dt) + 1
+        self._sent: FloatArray | None = None  # (slots, N, 2), newest first
+        self._count = 0
+
+    def record(self, v_sent: FloatArray) -> None:
+        """The setpoints streamed during the period that ends now."""
+        v = np.nan_to_num(np.asarray(v_sent, dtype=np.float64))
+        if self._sent is None or self._sent.shape[1:] != v.shape:
+            self._sent = np.zeros((self._slots, *v.shape))
+            self._count = 0
+        self._sent = np.roll(self._sent, 1, axis=0)
+        self._sent[0] = v
+        self._count = min(self._count + 1, self._slots)
+
+    def predict(
+        self, pos: FloatArray, vel: FloatArray | None, delay: FloatArray | None = None
+    ) -> FloatArray:
+        """p + τ·v, moved on by the setpoints sent during each vehicle's ``delay`` [s]
+        (sample age plus round trip); without a record of them, at the velocity v."""
+        if vel is None:
+            return pos
+        v = np.nan_to_num(vel)
+        ahead = pos + self.tau * v if self.tau else pos
+        if delay is None:
+            return ahead
+        d = np.clip(np.nan_to_num(np.asarray(delay, dtype=np.float64)), 0.0, MAX_DELAY)
+        if self._sent is None or self._count == 0:
+            return ahead + d[:, None] * v
+        return ahead + self._travel(d, v)
+
+    def _travel(self, delay: FloatArray, v: FloatArray) -> FloatArray:
+        """∫ v_sent over the last ``delay`` seconds per vehicle (periods beyond the record
+        at the oldest recorded setpoint)."""
+        assert self._sent is not None
+        sent = self._sent[: self._count]
+        periods = delay / self.dt
+        whole = np.minimum(np.floor(periods).astype(np.int64), self._count)
+        part = periods - whole  # beyond the record too, when whole == count
+        cum = np.concatenate((np.zeros((1, *sent.shape[1:])), np.cumsum(sent, axis=0)))
+        rows = np.arange(v.shape[0])
+        nxt = sent[np.minimum(whole, self._count - 1), rows]
+        return (cum[whole, rows] + part[:, None] * nxt) * self.dt
