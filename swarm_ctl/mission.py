@@ -300,6 +300,9 @@ class FlightSettings(_Model):
     The pre-flight check (``swarm-ctl check``, and ``fly`` before arming) wants every
     battery at ``min_battery`` (remaining fraction) or more and every vehicle standing
     within ``start_tolerance`` metres of its start position (docs/preflight.md).
+    ``response_time`` is the time constant τ with which the vehicles' velocity loop
+    follows a setpoint; the law acts on p + τ·v, where each vehicle is going
+    (docs/control-law.md). 0.25 s is the bundled stub's; PX4 is in docs/px4-behaviour.md.
     """
 
     altitude: Positive = 10.0
@@ -313,6 +316,7 @@ class FlightSettings(_Model):
     min_vehicles: Annotated[int, Field(ge=1)] = 2
     min_separation: Positive | None = None
     max_climb: Positive = 3.0
+    response_time: Annotated[float, Field(ge=0.0, le=5.0)] = 0.25
     connect_timeout: Positive = 30.0
     min_battery: Annotated[float, Field(ge=0, le=1)] = 0.8
     start_tolerance: Positive = 5.0

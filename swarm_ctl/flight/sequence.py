@@ -75,7 +75,9 @@ class Flight:
         self.params = mission.control_params
         self.dt = 1.0 / self.settings.control_rate
         self.envelope = envelope.Envelope.from_mission(mission)
-        self.tick = FormationTick(self.params, self.envelope, self.dt)
+        self.tick = FormationTick(
+            self.params, self.envelope, self.dt, lead=self.settings.response_time
+        )
         self.interventions = envelope.InterventionMonitor(swarm.vehicle_ids)
         n = self.fleet.n
         self.ready = np.zeros(n, bool)  # passed pre-flight
@@ -303,7 +305,10 @@ class Flight:
 
     def _formation_tick(self, t: float, pos: FloatArray, alt: FloatArray, dt: float) -> None:
         vz = self._altitude_rate(alt)
-        tick = self.tick.step(t, pos, alt, self.v_cmd, vz, self.vz_cmd, self.active)
+        vel, delay = self.fleet.vel, self._delay(t)
+        tick = self.tick.step(
+            t, pos, alt, self.v_cmd, vz, self.vz_cmd, self.active, vel, delay=delay
+        )
         assert tick.envelope is not None  # the flight always has one
         self._send(tick.envelope)
         self.last = tick
@@ -313,6 +318,16 @@ class Flight:
         if t - self._last_states >= self.mission.simulation.output_interval:
             self._last_states = t
             self._log_states(t, pos, tick.law.leader)
+
+    def _delay(self, now: float) -> FloatArray:
+        """How late each vehicle's state is by the time our setpoint reaches it: the age
+        of its position sample plus the link's round trip (the sample left the vehicle
+        half a trip before it arrived; our setpoint lands half a trip after we send
+        it), each capped at link_timeout."""
+        cap = self.settings.link_timeout
+        age = np.clip(now - self.fleet.local_heard, 0.0, cap)
+        rtt = np.clip(np.nan_to_num(self.fleet.rtt, nan=0.0), 0.0, cap)
+        return age + rtt
 
     def _send(self, out: envelope.EnvelopeResult) -> None:
         self.v_cmd = np.where(self.active[:, None], out.v, 0.0)
