@@ -14,6 +14,7 @@ from pathlib import Path
 from . import telemetry
 from .faults import FaultPlan, parse_at
 from .geo import parse_home
+from .links import API_BASE_PORT, GCS_PORT, PX4_GCS_BIND_BASE_PORT
 from .mission_file import MissionError, load
 from .server import Stub, StubConfig
 
@@ -24,12 +25,36 @@ def _parser() -> argparse.ArgumentParser:
         description="MAVLink point-mass vehicles that behave like PX4 SITL toward a GCS.",
     )
     parser.add_argument("--vehicles", type=int, default=None, help="number of vehicles")
-    parser.add_argument("--base-port", type=int, default=14540, help="vehicle i sends to this + i")
+    parser.add_argument(
+        "--base-port",
+        type=int,
+        default=API_BASE_PORT,
+        help="vehicle i's API link sends to this + i",
+    )
     parser.add_argument(
         "--bind-base-port",
         type=int,
         default=0,
-        help="vehicle i binds this + i (default: an ephemeral port each)",
+        help="vehicle i's API link binds this + i (default: an ephemeral port each)",
+    )
+    parser.add_argument(
+        "--gcs-port",
+        type=int,
+        default=GCS_PORT,
+        help=f"every vehicle's ground-station link sends here (default {GCS_PORT}, "
+        "where QGroundControl listens) until a ground station talks to it",
+    )
+    parser.add_argument(
+        "--gcs-bind-base-port",
+        type=int,
+        default=0,
+        help="vehicle i's ground-station link binds this + i (PX4 SITL: "
+        f"{PX4_GCS_BIND_BASE_PORT}; default: an ephemeral port each)",
+    )
+    parser.add_argument(
+        "--no-gcs-link",
+        action="store_true",
+        help="no ground-station link: the API link only",
     )
     parser.add_argument(
         "--speed", type=float, default=1.0, help="simulated seconds per wall second"
@@ -45,14 +70,14 @@ def _parser() -> argparse.ArgumentParser:
         "--rates",
         choices=sorted(telemetry.PROFILES),
         default="onboard",
-        help="telemetry rate profile",
+        help="telemetry rate profile (light: both links)",
     )
     parser.add_argument(
         "--rate",
         action="append",
         default=[],
         metavar="MSG=HZ",
-        help="override one stream's rate, e.g. LOCAL_POSITION_NED=50",
+        help="override one stream's rate on the API link, e.g. LOCAL_POSITION_NED=50",
     )
     parser.add_argument(
         "--param",
@@ -120,6 +145,10 @@ def config_from_args(args: argparse.Namespace) -> StubConfig:
         raise SystemExit("sitl-stub: --speed must be > 0")
     if args.vehicles is None and mission is None:
         raise SystemExit("sitl-stub: give --vehicles N or --mission FILE")
+    if not 0 < args.gcs_port < 65536:
+        raise SystemExit(
+            f"sitl-stub: --gcs-port must be a UDP port (1..65535), got {args.gcs_port}"
+        )
     try:
         rates = {telemetry.stream_id(name): hz for name, hz in _pairs(args.rate, "rate")}
         faults = FaultPlan(args.drop, args.latency, list(args.kill), list(args.battery_fail))
@@ -129,6 +158,8 @@ def config_from_args(args: argparse.Namespace) -> StubConfig:
         vehicles=args.vehicles,
         base_port=args.base_port,
         bind_base_port=args.bind_base_port,
+        gcs_port=None if args.no_gcs_link else args.gcs_port,
+        gcs_bind_base_port=args.gcs_bind_base_port,
         speed=args.speed,
         home=args.home,
         mission=mission,
@@ -153,9 +184,10 @@ async def run(config: StubConfig, report: Path | None, duration: float | None) -
         gc.collect()
         gc.freeze()
         first, last = config.base_port, config.base_port + stub.n - 1
+        gcs = "no GCS link" if config.gcs_port is None else f"GCS link to :{config.gcs_port}"
         print(
             f"sitl-stub: {stub.n} vehicles up, sending to {config.target_host}:{first}..{last}, "
-            f"speed {config.speed:g}x",
+            f"{gcs}, speed {config.speed:g}x",
             flush=True,
         )
         while not stop.is_set() and stub.running:

@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from . import guidance
 from .actions import Action, status_text
-from .battery import WARNING_TEXT, Battery
+from .battery import WARNING_TEXT, Battery, BatteryWarning
 from .dynamics import Guidance, Kin, Vec3
 from .failsafe import (
     CAUSE_TEXT,
@@ -108,9 +108,19 @@ class Commander:
         return None
 
     def arming_refusal(self, now: float) -> str | None:
-        """Why PX4 would refuse to arm now (None = armable): health, GCS link, mode."""
-        if not self.health_ok():
+        """Why PX4 would refuse to arm now (None = armable): battery, GCS link, mode.
+
+        The one home of every arming refusal: SYS_STATUS's PREARM_CHECK bit is healthy
+        exactly when this is None, as PX4 derives both from the same checks
+        (``src/modules/commander/HealthAndArmingChecks/``), so a client that sees
+        "armable" and arms at once is not refused."""
+        battery = self.battery.level()
+        if not self.health_ok() or battery == BatteryWarning.FAILED:
             return "Arming denied: battery unhealthy"
+        if battery >= BatteryWarning.CRITICAL:  # batteryCheck.cpp: critical or worse
+            return "Arming denied: Low battery"
+        # rcAndDataLinkCheck.cpp: a GCS heartbeat on any link within COM_DL_LOSS_T; the
+        # commander starts with the connection lost, so not before the first one.
         if self.params["NAV_DLL_ACT"] > 0 and not self.inputs.gcs_connected(now):
             return "Arming denied: No connection to the GCS"
         if self.mode in (Mode.LAND, Mode.RTL):

@@ -1,8 +1,11 @@
-"""Every vehicle's UDP endpoint and ground-station partner, with the faults on each datagram.
+"""One MAVLink link of every vehicle: its UDP endpoint and partner, with the faults on each
+datagram.
 
-Like PX4 SITL, vehicle i sends to 127.0.0.1:(base_port + i) until it hears from someone,
-then latches the first sender's address as its partner. A vehicle's frames of one tick
-go out bundled, in datagrams of at most MAX_DATAGRAM bytes, as PX4 sends them.
+Like a PX4 SITL MAVLink instance, vehicle i sends to its target (127.0.0.1:base_port + i
+on the API link, 127.0.0.1:14550 for every vehicle on the ground-station link) until it
+hears from someone, then latches the first sender's address as its partner
+(``mavlink_receiver.cpp``, per instance). A vehicle's frames of one tick go out bundled,
+in datagrams of at most MAX_DATAGRAM bytes, as PX4 sends them.
 """
 
 from __future__ import annotations
@@ -15,6 +18,12 @@ from typing import Any
 
 from .faults import LinkFaults
 
+#: Link ids: the API/offboard link (PX4 SITL's ``-m onboard`` instance) and the
+#: ground-station link (its normal-mode instance), as ``px4-rc.mavlink`` starts them.
+API_LINK, GCS_LINK = 0, 1
+API_BASE_PORT = 14540  # vehicle i's API link sends to this + i (PX4: 14540 + i)
+GCS_PORT = 14550  # every vehicle's ground-station link sends here (QGroundControl listens)
+PX4_GCS_BIND_BASE_PORT = 18570  # where PX4 SITL binds instance i's GCS link (18570 + i)
 MAX_DATAGRAM = 1400
 FAST_PATH_FRAMES = 8  # fewer frames than this fit one datagram whatever the messages
 Address = tuple[str | Any, int]
@@ -87,16 +96,24 @@ class Endpoint:
 
 
 class Links:
-    """All vehicles' endpoints and partners; loss and latency applied both ways."""
+    """One link of every vehicle: endpoints and partners; loss and latency applied both ways.
+
+    The faults are the vehicle's, shared by all its links: a killed vehicle is silent on
+    every one, and a vehicle's extra loss is its radio's."""
 
     def __init__(
-        self, n: int, target_host: str, base_port: int, faults: LinkFaults, deliver: Deliver
+        self,
+        targets: list[tuple[str, int]],
+        faults: LinkFaults,
+        deliver: Deliver,
+        traffic: Traffic | None = None,
     ) -> None:
-        """``deliver(i, data, sender)`` gets each datagram that reaches vehicle i."""
+        """Vehicle i sends to ``targets[i]`` until it latches a partner;
+        ``deliver(i, data, sender)`` gets each datagram that reaches vehicle i."""
         self.faults = faults
-        self.traffic = Traffic()
-        self.partners: list[tuple[str, int]] = [(target_host, base_port + i) for i in range(n)]
-        self.latched = [False] * n
+        self.traffic = Traffic() if traffic is None else traffic
+        self.partners: list[tuple[str, int]] = list(targets)
+        self.latched = [False] * len(targets)
         self.endpoints: list[Endpoint] = []
         self._deliver = deliver
 

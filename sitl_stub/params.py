@@ -35,7 +35,12 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("COM_DISARM_PRFLT", REAL32, 10.0, "auto-disarm after arming without takeoff, s"),
     ParamSpec("COM_DL_LOSS_T", INT32, 10, "GCS heartbeat timeout, s"),
     ParamSpec("COM_RC_LOSS_T", REAL32, 0.5, "manual control timeout, s"),
-    ParamSpec("NAV_DLL_ACT", INT32, 2, "GCS loss action (SITL sets 2): 0 off,1 hold,2 RTL,3 land"),
+    ParamSpec(
+        "NAV_DLL_ACT",
+        INT32,
+        2,
+        "GCS loss action: 0 off,1 hold,2 RTL,3 land (2 as Gazebo SITL airframes; PX4, SIH: 0)",
+    ),
     ParamSpec("MIS_TAKEOFF_ALT", REAL32, 2.5, "takeoff altitude above home, m"),
     ParamSpec("MPC_XY_VEL_MAX", REAL32, 12.0, "horizontal speed limit, m/s"),
     ParamSpec("MPC_XY_CRUISE", REAL32, 5.0, "auto-mode horizontal speed, m/s"),

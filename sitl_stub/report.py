@@ -7,6 +7,7 @@ Schema (distances in metres, times in simulated seconds)::
     safety_radius                         collision threshold
     vehicles[]:
       sysid, index, target_port (base+i), local_port (bound), start [x, y]
+      gcs_target_port, gcs_local_port     the ground-station link (null without it)
       position [east, north, up]          mission frame, from home
       local_ned [n, e, d], velocity_ned   vehicle frame (origin = its start)
       armed, mode ("OFFBOARD", "AUTO.LOITER", ...), killed, battery (0..1)
@@ -15,7 +16,7 @@ Schema (distances in metres, times in simulated seconds)::
     collisions[]: {kind "vehicle"|"obstacle", a sysid, b sysid|obstacle index,
                    t_start, t_end (null while in contact), min_distance}
     datagrams {in, out, messages_out, dropped_by_fault, handler_errors,
-               rejected_unsigned_or_bad_signature, last_error}
+               rejected_unsigned_or_bad_signature, last_error}   both links together
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ def vehicles(stub: Stub) -> list[dict[str, Any]]:
     """One entry per vehicle, in index order."""
     world = stub.collisions.world(stub.fleet.pos)
     local_ports = stub.local_ports
+    gcs_ports = stub.gcs_local_ports
     entries = []
     for i, vehicle in enumerate(stub.vehicles):
         start = stub.roster.starts[i]
@@ -55,6 +57,8 @@ def vehicles(stub: Stub) -> list[dict[str, Any]]:
                 "index": i,
                 "target_port": stub.config.base_port + i,
                 "local_port": local_ports[i] if local_ports else None,
+                "gcs_target_port": stub.config.gcs_port,
+                "gcs_local_port": gcs_ports[i] if gcs_ports else None,
                 "start": [start.x, start.y],
                 "position": _rounded(world[i]),
                 "local_ned": _rounded(stub.fleet.pos[i]),

@@ -2,16 +2,25 @@
 
 Each tick advances simulated time, steps the physics of every vehicle at once, runs the
 commanders on their period, sends the telemetry that is due (all of one vehicle's messages
-bundled into one datagram, as PX4 does), and records collisions. Incoming datagrams are
-handled as they arrive. ``Stub`` composes the parts: ``links`` (sockets, partners,
-faults on each datagram), ``clock``, the vehicles and their ``fleet`` of point masses,
-telemetry, and ground truth (``collisions``, ``report``).
+of a link bundled into one datagram, as PX4 does), and records collisions. Incoming
+datagrams are handled as they arrive. ``Stub`` composes the parts: ``links`` (sockets,
+partners, faults on each datagram), ``clock``, the vehicles and their ``fleet`` of point
+masses, telemetry, and ground truth (``collisions``, ``report``).
+
+Every vehicle has two links, as PX4 SITL starts two MAVLink instances
+(``ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink``): the API link to base_port + i
+(onboard rates) and the ground-station link to 14550 (normal rates), each latching its
+own partner and numbering its own frames. Both feed the same vehicle: a command, a
+parameter or a GCS heartbeat counts wherever it arrives. The reply to a request goes back
+on the link it came in on; COMMAND_ACK and STATUSTEXT go out on every link, as each PX4
+instance streams them.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -24,7 +33,7 @@ from .collisions import CollisionMonitor
 from .dynamics import Fleet, Snapshot
 from .faults import FaultPlan, FaultSchedule, LinkFaults
 from .geo import PX4_DEFAULT_HOME, GeoPoint, MissionFrame
-from .links import Address, Links
+from .links import API_BASE_PORT, API_LINK, GCS_LINK, GCS_PORT, Address, Links
 from .mission_file import MissionInfo, StartSpec, grid_starts
 from .params import ParamStore
 from .receiver import Receiver
@@ -35,6 +44,8 @@ from .wire import Incoming, parse_datagram
 PHYSICS_DT = 0.01  # simulated s per physics substep
 #: message ids the vehicles handle (others are skipped undecoded)
 HANDLED = frozenset(getattr(mavlink2, f"MAVLINK_MSG_ID_{name}") for name in Receiver.ROUTES)
+#: what a vehicle says on every link, whichever the request came in on
+EVERY_LINK = frozenset({"COMMAND_ACK", "STATUSTEXT"})
 
 
 @dataclass
@@ -42,8 +53,10 @@ class StubConfig:
     """Everything that defines a stub run (the CLI builds one of these)."""
 
     vehicles: int | None = None
-    base_port: int = 14540
+    base_port: int = API_BASE_PORT
     bind_base_port: int = 0  # 0: each vehicle binds an ephemeral port
+    gcs_port: int | None = GCS_PORT  # every ground-station link sends here; None: no such link
+    gcs_bind_base_port: int = 0  # 0: ephemeral; PX4 SITL binds PX4_GCS_BIND_BASE_PORT + i
     speed: float = 1.0
     home: GeoPoint | None = None
     mission: MissionInfo | None = None
@@ -99,11 +112,14 @@ class Stub:
         self.vehicles = [self._vehicle(sysid) for sysid in roster.sysids]
         self.fleet = Fleet(self.n)
         self.snapshot: Snapshot = self.fleet.snapshot(0.0)
+        rng = np.random.default_rng(config.seed)
         rates = telemetry.PROFILES[config.rates] if isinstance(config.rates, str) else config.rates
-        self.scheduler = telemetry.Scheduler(
-            self.n, {**rates, **config.rate_overrides}, np.random.default_rng(config.seed)
-        )
-        self.encoder = telemetry.Encoder(self.vehicles, roster.origins)
+        self.scheduler = telemetry.Scheduler(self.n, {**rates, **config.rate_overrides}, rng)
+        self.schedulers = [self.scheduler]  # by link id
+        if config.gcs_port is not None:
+            gcs_rates = telemetry.GCS_PROFILES.get(str(config.rates), telemetry.GCS_RATES)
+            self.schedulers.append(telemetry.Scheduler(self.n, gcs_rates, rng))
+        self.encoder = telemetry.Encoder(self.vehicles, roster.origins, len(self.schedulers))
         mission = config.mission
         self.collisions = CollisionMonitor(
             roster.sysids,
@@ -113,9 +129,21 @@ class Stub:
         )
         self.link_faults = LinkFaults(config.faults, config.seed, self.n)
         self.fault_schedule = FaultSchedule(config.faults)
+        host = config.target_host
         self.links = Links(
-            self.n, config.target_host, config.base_port, self.link_faults, self._on_datagram
+            [(host, config.base_port + i) for i in range(self.n)],
+            self.link_faults,
+            partial(self._on_datagram, API_LINK),
         )
+        self.gcs_links: Links | None = None
+        if config.gcs_port is not None:
+            self.gcs_links = Links(
+                [(host, config.gcs_port)] * self.n,
+                self.link_faults,
+                partial(self._on_datagram, GCS_LINK),
+                self.links.traffic,  # one set of counters for the report
+            )
+        self.all_links = [self.links] if self.gcs_links is None else [self.links, self.gcs_links]
         self.clock = SimClock(config.speed, config.tick)
         self._guidance_changed: set[int] = set()
 
@@ -131,14 +159,24 @@ class Stub:
     # ------------------------------------------------------------ lifecycle
     async def start(self) -> None:
         """Bind every endpoint and start the clock."""
-        self.links.open(self.config.bind_base_port)
+        try:
+            self.links.open(self.config.bind_base_port)
+            if self.gcs_links is not None:
+                self.gcs_links.open(self.config.gcs_bind_base_port)
+        except OSError:
+            self._close_links()
+            raise
         self.snapshot = self.fleet.snapshot(self.sim_time)
         self.clock.start(self.step)
 
     async def stop(self) -> None:
         """Stop the clock and close every socket."""
         await self.clock.stop()
-        self.links.close()
+        self._close_links()
+
+    def _close_links(self) -> None:
+        for links in self.all_links:
+            links.close()
 
     async def __aenter__(self) -> Stub:
         await self.start()
@@ -173,8 +211,14 @@ class Stub:
 
     @property
     def local_ports(self) -> list[int]:
-        """The port each vehicle bound (empty before start)."""
+        """The port each vehicle's API link bound (empty before start)."""
         return self.links.local_ports
+
+    @property
+    def gcs_local_ports(self) -> list[int]:
+        """The port each vehicle's ground-station link bound (empty before start or
+        without that link)."""
+        return [] if self.gcs_links is None else self.gcs_links.local_ports
 
     @property
     def last_error(self) -> str:
@@ -265,45 +309,65 @@ class Stub:
     def _telemetry(self) -> None:
         snapshot = self.snapshot
         active = ~self.link_faults.killed
-        by_vehicle: dict[int, list[bytes]] = {}
         build = self.encoder.build
-        for msgid, indices in self.scheduler.due(self.sim_time, active):
-            for i in indices.tolist():
-                frame = build(i, msgid, snapshot)
-                frames = by_vehicle.get(i)
-                if frames is None:
-                    by_vehicle[i] = [frame]
-                else:
-                    frames.append(frame)
-        for i, frames in by_vehicle.items():
-            self.links.send(i, frames)
+        for link, (scheduler, links) in enumerate(
+            zip(self.schedulers, self.all_links, strict=True)
+        ):
+            by_vehicle: dict[int, list[bytes]] = {}
+            for msgid, indices in scheduler.due(self.sim_time, active):
+                for i in indices.tolist():
+                    frame = build(i, msgid, snapshot, link)
+                    frames = by_vehicle.get(i)
+                    if frames is None:
+                        by_vehicle[i] = [frame]
+                    else:
+                        frames.append(frame)
+            for i, frames in by_vehicle.items():
+                links.send(i, frames)
 
     # ------------------------------------------------------------ I/O
-    def _apply(self, i: int, actions: list[Action]) -> None:
-        """Carry out what vehicle i asked for; its messages go out as one bundle."""
-        frames: list[bytes] = []
+    def _apply(self, i: int, actions: list[Action], origin: int | None = None) -> None:
+        """Carry out what vehicle i asked for; its messages go out as one bundle per link.
+
+        ``origin`` is the link the request came in on, where the reply goes (and whose
+        streams SET_MESSAGE_INTERVAL changes); None (the commander speaking on its own),
+        COMMAND_ACK and STATUSTEXT go on every link."""
+        every = range(len(self.all_links))
+        frames: list[list[bytes]] = [[] for _ in every]
         for action in actions:
+            on = every if origin is None else (origin,)
             if isinstance(action, Out):
-                frames.append(self.encoder.frame(i, action.name, action.fields))
+                if action.name in EVERY_LINK:
+                    on = every
+                for link in on:
+                    frames[link].append(self.encoder.frame(i, action.name, action.fields, link))
             elif isinstance(action, SetInterval):
-                self.scheduler.set_interval(i, action.msgid, action.interval, self.sim_time)
+                for link in on:
+                    self.schedulers[link].set_interval(
+                        i, action.msgid, action.interval, self.sim_time
+                    )
             elif isinstance(action, SendNow):
-                frames.append(self.encoder.build(i, action.msgid, self.snapshot))
+                for link in on:
+                    frames[link].append(self.encoder.build(i, action.msgid, self.snapshot, link))
             elif isinstance(action, SetSigning):
                 self.encoder.signing[i] = (
                     Signing(action.key, action.initial_timestamp, self.sim_time)
                     if any(action.key)
                     else None
                 )
-        if frames and not self.link_faults.killed[i]:
-            self.links.send(i, frames)
+        if self.link_faults.killed[i]:
+            return
+        for link in every:
+            if frames[link]:
+                self.all_links[link].send(i, frames[link])
 
-    def _on_datagram(self, i: int, data: bytes, sender: Address) -> None:
-        """A datagram that reached vehicle i: latch the partner, check signatures, handle."""
-        if self.links.latch(i, sender):
+    def _on_datagram(self, link: int, i: int, data: bytes, sender: Address) -> None:
+        """A datagram that reached vehicle i on ``link``: latch that link's partner, check
+        signatures, handle."""
+        if self.all_links[link].latch(i, sender):
             # Tell the new partner where the local frame is anchored.
             origin, home = telemetry.GPS_GLOBAL_ORIGIN, telemetry.HOME_POSITION
-            self._apply(i, [SendNow(origin), SendNow(home)])
+            self._apply(i, [SendNow(origin), SendNow(home)], link)
         vehicle = self.vehicles[i]
         signing = self.encoder.signing[i]
         traffic = self.links.traffic
@@ -317,7 +381,7 @@ class Stub:
                     incoming.msg, sender_id, self.sim_time, self.snapshot.kin(i)
                 )
                 if actions:
-                    self._apply(i, actions)
+                    self._apply(i, actions, link)
         except Exception as exc:  # a hostile datagram must never take the stub down
             traffic.handler_errors += 1
             traffic.last_error = f"{type(exc).__name__}: {exc}"

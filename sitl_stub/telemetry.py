@@ -1,10 +1,12 @@
 """Telemetry: which messages each vehicle streams, when, and how each one is built.
 
-Rates default to PX4's "onboard" MAVLink profile (the API/offboard link of SITL); a
-``light`` profile keeps only 20 Hz position for big swarms. SET_MESSAGE_INTERVAL changes
-one vehicle's stream. The scheduler keeps a next-due time per (stream, vehicle) in numpy
-arrays so deciding what is due costs one vector comparison per stream per tick, whatever
-the swarm size; the builders pack frames with ``wire`` (no pymavlink CRC in the hot path).
+Each vehicle has two MAVLink links, as PX4 SITL has two instances: the API/offboard link
+streams PX4's "onboard" profile, the ground-station link its "normal" profile with SITL's
+overrides. A ``light`` profile keeps only 20 Hz position on both, for big swarms.
+SET_MESSAGE_INTERVAL changes one vehicle's stream on the link it came in on. Each link's
+scheduler keeps a next-due time per (stream, vehicle) in numpy arrays so deciding what is
+due costs one vector comparison per stream per tick, whatever the swarm size; the builders
+pack frames with ``wire`` (no pymavlink CRC in the hot path).
 """
 
 from __future__ import annotations
@@ -75,7 +77,31 @@ LIGHT_RATES: dict[int, float] = {
     HEARTBEAT: 1.0,
     TIMESYNC: 1.0,
 }
+#: The ground-station link of PX4 SITL (``mavlink start -u 18570+i`` in
+#: ``ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink``, no ``-m``: MAVLINK_MODE_NORMAL):
+#: the normal-mode defaults of ``src/modules/mavlink/mavlink_main.cpp``, with the 50 Hz
+#: ``mavlink stream -r 50`` overrides px4-rc.mavlink adds for five of them. Measured on
+#: PX4 SITL (SIH): the same rates, and neither GPS_GLOBAL_ORIGIN (sent on change only)
+#: nor TIMESYNC (not a normal-mode stream).
+GCS_RATES: dict[int, float] = {
+    **{msgid: 0.0 for msgid in ONBOARD_RATES},
+    LOCAL_POSITION_NED: 50.0,
+    ATTITUDE: 50.0,
+    ATTITUDE_QUATERNION: 50.0,
+    GLOBAL_POSITION_INT: 50.0,
+    POSITION_TARGET_LOCAL_NED: 50.0,
+    GPS_RAW_INT: 5.0,
+    ALTITUDE: 1.0,
+    SYS_STATUS: 1.0,
+    EXTENDED_SYS_STATE: 1.0,
+    BATTERY_STATUS: 0.5,
+    HOME_POSITION: 0.5,
+    HEARTBEAT: 1.0,
+}
+#: rate profiles of the API link, by name
 PROFILES = {"onboard": ONBOARD_RATES, "light": LIGHT_RATES}
+#: the ground-station link's rates under each profile name
+GCS_PROFILES = {"onboard": GCS_RATES, "light": LIGHT_RATES}
 STREAMABLE = frozenset(ONBOARD_RATES)
 REQUESTABLE = frozenset({AUTOPILOT_VERSION, HOME_POSITION, *ONBOARD_RATES} - {TIMESYNC})
 
@@ -186,12 +212,13 @@ def _type_mask(pos: tuple[float, ...], vel: tuple[float, ...], acc: tuple[float,
 
 
 class Encoder:
-    """Builds every telemetry message for a vehicle index; keeps the MAVLink sequence."""
+    """Builds every telemetry message for a vehicle index; keeps the MAVLink sequence of
+    each of its links (PX4 numbers every instance's frames on its own channel)."""
 
-    def __init__(self, vehicles: list[Vehicle], origins: list[GeoPoint]) -> None:
+    def __init__(self, vehicles: list[Vehicle], origins: list[GeoPoint], links: int = 1) -> None:
         self.vehicles = vehicles
         self.origins = origins
-        self.seq = [0] * len(vehicles)
+        self.seq = [[0] * len(vehicles) for _ in range(links)]
         self.signing: list[Signing | None] = [None] * len(vehicles)
         self.now = 0.0  # simulated time, for signature timestamps
         self.specs = {msgid: wire.spec(msgid) for msgid in (*ONBOARD_RATES, *REQUESTABLE)}
@@ -221,29 +248,31 @@ class Encoder:
             GLOBAL_POSITION_INT: self._fast_global_position,
         }
 
-    def frame(self, i: int, name_or_id: str | int, fields: dict[str, Any]) -> bytes:
-        """Encode one message for vehicle i with its next sequence number."""
+    def frame(self, i: int, name_or_id: str | int, fields: dict[str, Any], link: int = 0) -> bytes:
+        """Encode one message for vehicle i with the next sequence number of its ``link``."""
         msgid = name_or_id if isinstance(name_or_id, int) else _id_of(name_or_id)
         spec = self.specs.get(msgid) or wire.spec(msgid)
         assert spec is not None
-        seq = self.seq[i]
-        self.seq[i] = (seq + 1) & 0xFF
+        seqs = self.seq[link]
+        seq = seqs[i]
+        seqs[i] = (seq + 1) & 0xFF
         cfg = self.vehicles[i].cfg
         return wire.encode(seq, cfg.sysid, cfg.compid, spec, fields, self.signing[i], self.now)
 
-    def build(self, i: int, msgid: int, snap: Snapshot) -> bytes:
-        """The current value of stream ``msgid`` for vehicle i."""
+    def build(self, i: int, msgid: int, snap: Snapshot, link: int = 0) -> bytes:
+        """The current value of stream ``msgid`` for vehicle i, framed for ``link``."""
         fast = self.fast.get(msgid)
         if fast is not None:
-            seq = self.seq[i]
-            self.seq[i] = (seq + 1) & 0xFF
+            seqs = self.seq[link]
+            seq = seqs[i]
+            seqs[i] = (seq + 1) & 0xFF
             cfg = self.vehicles[i].cfg
             spec = self.specs[msgid]
             assert spec is not None
             return wire.frame(
                 seq, cfg.sysid, cfg.compid, spec, fast(i, snap), self.signing[i], snap.now
             )
-        return self.frame(i, msgid, self.builders[msgid](i, snap))
+        return self.frame(i, msgid, self.builders[msgid](i, snap), link)
 
     # Hot streams: payload packed straight in wire order (tests check them against the
     # generic field-by-name builders above).
@@ -287,8 +316,13 @@ class Encoder:
         }
 
     def _sys_status(self, i: int, snap: Snapshot) -> dict[str, Any]:
+        """Sensor bits, and PREARM_CHECK healthy exactly when arming would be accepted now.
+
+        As ``src/modules/mavlink/streams/SYS_STATUS.hpp``: the pre-arm bit is set in
+        ``health`` only (never ``present`` or ``enabled``), from the commander's can-arm
+        flag for the current mode, which the very checks that refuse arming compute."""
         vehicle = self.vehicles[i]
-        present = SENSORS | BATTERY_BIT | PREARM_BIT
+        present = SENSORS | BATTERY_BIT
         health = SENSORS
         battery = vehicle.battery
         if vehicle.health_ok() and not battery.failed:
