@@ -12,7 +12,9 @@ reads a few of them fully, and measures over a window:
 A configuration counts as sustained when the real-time factor is ≥ 0.97, the achieved
 message rate is ≥ 95 % of the requested one, and the stub uses < 95 % of one core.
 With ``--gcs-load`` a load generator also sends every vehicle a GCS heartbeat (1 Hz) and a
-velocity setpoint stream (20 Hz, MAVSDK's rate), as a swarm controller would.
+velocity setpoint stream (20 Hz, MAVSDK's rate), as a swarm controller would. Every vehicle
+also streams its ground-station link (PX4 SITL's second MAVLink instance) to one drained
+port, and the requested rate counts both links; ``--no-gcs-link`` runs the API link alone.
 
     .venv/bin/python benchmarks/bench_stub.py            # full sweep (~2 min)
     .venv/bin/python benchmarks/bench_stub.py --quick    # two sizes per profile
@@ -52,6 +54,7 @@ class Result:
     profile: str
     vehicles: int
     gcs_load: bool
+    gcs_link: bool
     requested: float
     sent: float
     sampled_lpn_hz: float
@@ -68,6 +71,7 @@ class Result:
         ok = "yes" if self.sustained else "no"
         return (
             f"{self.profile:8} {self.vehicles:6} {'yes' if self.gcs_load else 'no':>4} "
+            f"{'yes' if self.gcs_link else 'no':>4} "
             f"{self.requested:10.0f} {self.sent:10.0f} {self.sent / self.requested:6.1%} "
             f"{self.sampled_lpn_hz:6.1f}/{self.lpn_hz_wanted:<5.0f} {self.rtf:5.2f} "
             f"{self.cpu:5.2f} {self.rss_mb:7.1f}  {ok}"
@@ -75,7 +79,7 @@ class Result:
 
 
 HEADER = (
-    "profile  vehicles  gcs  requested/s    sent/s   ratio  LPN Hz/want   rtf   cpu  RSS MB"
+    "profile  vehicles  gcs link  requested/s    sent/s   ratio  LPN Hz/want   rtf   cpu  RSS MB"
     "  sustained"
 )
 
@@ -154,21 +158,46 @@ class GcsLoad:
         self.thread.join(timeout=2)
 
 
-def requested_rate(profile: str, n: int) -> float:
-    return n * sum(telemetry.PROFILES[profile].values())
+def requested_rate(profile: str, n: int, gcs_link: bool) -> float:
+    per_vehicle = sum(telemetry.PROFILES[profile].values())
+    if gcs_link:
+        per_vehicle += sum(telemetry.GCS_PROFILES[profile].values())
+    return n * per_vehicle
 
 
-def run_one(profile: str, n: int, window: float, gcs_load: bool) -> Result:
+def gcs_sink(port: int) -> socket.socket:
+    """The ground-station port every vehicle's GCS link sends to, drained and discarded."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", port))
+    s.setblocking(False)
+
+    def drain() -> None:
+        while s.fileno() >= 0:
+            select.select([s], [], [], 0.05)
+            try:
+                while True:
+                    s.recv(65536)
+            except (BlockingIOError, OSError):
+                continue
+
+    threading.Thread(target=drain, daemon=True).start()
+    return s
+
+
+def run_one(profile: str, n: int, window: float, gcs_load: bool, gcs_link: bool) -> Result:
     base = free_base_port(
-        2 * n, "127.0.0.1"
-    )  # n listening ports for the "GCS", then n for the stub
+        2 * n + 1, "127.0.0.1"
+    )  # n listening ports for the "GCS", then n for the stub, then the GCS-link port
     stub_base = base + n
     sinks = Sinks(base, n)
+    gcs_port = base + 2 * n
+    gcs = gcs_sink(gcs_port) if gcs_link else None
     report = Path(tempfile.mkstemp(suffix=".json")[1])
     cmd = [
         sys.executable, "-m", "sitl_stub", "--vehicles", str(n), "--rates", profile,
         "--base-port", str(base), "--bind-base-port", str(stub_base), "--report", str(report),
         "--param", "NAV_DLL_ACT=0",
+        *(["--gcs-port", str(gcs_port)] if gcs_link else ["--no-gcs-link"]),
     ]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, cwd=REPO, text=True,
                             env={**os.environ, "PYTHONPATH": str(REPO)})  # fmt: skip
@@ -195,13 +224,15 @@ def run_one(profile: str, n: int, window: float, gcs_load: bool) -> Result:
         if proc.poll() is None:
             proc.kill()
         sinks.close()
+        if gcs is not None:
+            gcs.close()
     data = json.loads(report.read_text())
     report.unlink()
     cpu = (c1.user + c1.system - c0.user - c0.system) / (t1 - t0)
     sent = data["datagrams"]["messages_out"] / max(data["sim_time"], 1e-9) * data["realtime_factor"]
     lpn_wanted = telemetry.PROFILES[profile][telemetry.LOCAL_POSITION_NED]
     return Result(
-        profile, n, gcs_load, requested_rate(profile, n), sent,
+        profile, n, gcs_load, gcs_link, requested_rate(profile, n, gcs_link), sent,
         sum(sinks.counts) / SAMPLED / (t1 - t0), lpn_wanted, data["realtime_factor"], cpu, rss,
     )  # fmt: skip
 
@@ -211,21 +242,28 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="fewer sizes")
     ap.add_argument("--window", type=float, default=4.0, help="measuring window, s")
     ap.add_argument("--gcs-load", action="store_true", help="also stream setpoints to all")
+    ap.add_argument("--no-gcs-link", action="store_true", help="the API link only")
+    ap.add_argument("--sizes", type=str, default=None, help="only these sizes, e.g. 50,100")
     args = ap.parse_args()
     sweeps = {
         "onboard": [50, 100, 150, 200, 250] if not args.quick else [100, 200],
         "light": [500, 1000, 1500, 2000] if not args.quick else [1000, 1500],
     }
     print(f"sitl-stub benchmark on {os.cpu_count()} cores, window {args.window:g} s")
+    if args.sizes:
+        only = {int(size) for size in args.sizes.split(",")}
+        sweeps = {profile: sorted(only) for profile in sweeps}
+    gcs_link = not args.no_gcs_link
     print(f"rates per vehicle: onboard {sum(telemetry.ONBOARD_RATES.values()):.0f} msg/s, "
-          f"light {sum(telemetry.LIGHT_RATES.values()):.0f} msg/s")  # fmt: skip
+          f"light {sum(telemetry.LIGHT_RATES.values()):.0f} msg/s, ground-station link "
+          f"{sum(telemetry.GCS_RATES.values()) if gcs_link else 0:.0f} msg/s")  # fmt: skip
     print(HEADER)
     results: list[Result] = []
     for profile, sizes in sweeps.items():
         for n in sizes:
             loads = [False, True] if args.gcs_load else [False]
             for load in loads:
-                r = run_one(profile, n, args.window, load)
+                r = run_one(profile, n, args.window, load, gcs_link)
                 results.append(r)
                 print(r.row(), flush=True)
     print()

@@ -127,7 +127,8 @@ class Commander:
             return f"Arming denied: not possible in {self.mode.label}"
         if self.mode == Mode.OFFBOARD and not self.inputs.offboard_signal(now):
             return "Arming denied: No offboard signal"
-        return self.mode_can_run(self.mode, now)
+        reason = self.mode_can_run(self.mode, now)
+        return None if reason is None else f"Arming denied: {reason}"
 
     # ----------------------------------------------------------- transitions
     def set_mode(

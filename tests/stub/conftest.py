@@ -71,11 +71,20 @@ def base_port() -> int:
     return free_base_port(8)
 
 
+@pytest.fixture
+def link_ports() -> tuple[int, int]:
+    """A free API base port block (three vehicles) and, after it, a free port for the
+    ground-station link."""
+    base = free_base_port(4)
+    return base, base + 3
+
+
 class Gcs(asyncio.DatagramProtocol):
     """A minimal ground station on one vehicle's port: raw pymavlink, no MAVSDK.
 
-    It collects every decoded message with the wall time it arrived; tests poll with
-    deadlines (``wait_for``) rather than sleeping.
+    It collects every decoded message with the wall time it arrived, the address it came
+    from (``_addr``: several vehicles may share one ground-station port) and its sequence
+    number (``_seq``); tests poll with deadlines (``wait_for``) rather than sleeping.
     """
 
     def __init__(self) -> None:
@@ -96,12 +105,19 @@ class Gcs(asyncio.DatagramProtocol):
         for inc in parse_datagram(data):
             inc.msg._src = (inc.src_sys, inc.src_comp)
             inc.msg._wall = time.monotonic()
+            inc.msg._addr = addr
+            inc.msg._seq = inc.raw[4] if inc.raw[0] == mavlink.PROTOCOL_MARKER_V2 else inc.raw[2]
             self.messages.append(inc.msg)
         self._event.set()
 
     def send(self, msg: Any) -> None:
         assert self.transport is not None and self.peer is not None, "no vehicle heard yet"
         self.transport.sendto(msg.pack(self.mav), self.peer)
+
+    def send_to(self, msg: Any, addr: tuple[str, int]) -> None:
+        """Send to one vehicle of several on this port."""
+        assert self.transport is not None
+        self.transport.sendto(msg.pack(self.mav), addr)
 
     def send_raw(self, data: bytes) -> None:
         assert self.transport is not None and self.peer is not None

@@ -2,7 +2,8 @@
 PX4 well enough for a real ground-station library.
 
 Two vehicles at once, each with its own MAVSDK instance listening like a GCS
-(``udpin://0.0.0.0:base+i``), exactly as against PX4 multi-vehicle SITL.
+(``udpin://0.0.0.0:base+i``), exactly as against PX4 multi-vehicle SITL; and MAVSDK on
+either link arming the moment it sees "armable", as MAVSDK users write it.
 """
 
 from __future__ import annotations
@@ -163,3 +164,35 @@ async def test_mavsdk_sees_offboard_loss_failsafe(two_vehicle_stub: tuple[Stub, 
     finally:
         for d in drones:
             d.mav.destroy()
+
+
+async def arm_as_users_write_it(drone: Drone) -> None:
+    """MAVSDK's idiom: wait for ``is_armable`` in the health stream, then arm at once."""
+    async for health in drone.telemetry.subscribe_health():
+        if health.is_armable:
+            break
+    await drone.action.arm()
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("link", ["api", "gcs"])
+async def test_mavsdk_arms_the_moment_it_sees_armable(
+    link: str, link_ports: tuple[int, int]
+) -> None:
+    """NAV_DLL_ACT 2: the stub refuses arming until a GCS heartbeat, and says so in the
+    PREARM_CHECK bit, so MAVSDK's ``is_armable`` holds back until its own first heartbeat
+    has arrived and the arm that follows, with no pause, is accepted. On the API link
+    (14540 + i) and on the ground-station link (14550's stand-in) alike."""
+    base, gcs_port = link_ports
+    cfg = StubConfig(vehicles=1, base_port=base, gcs_port=gcs_port, speed=SPEED, seed=5)
+    async with Stub(cfg) as stub:
+        drone = await connect(base if link == "api" else gcs_port)
+        try:
+            await asyncio.wait_for(arm_as_users_write_it(drone), 20.0)
+            await first(drone.telemetry.subscribe_armed(), bool)
+            commander = stub.vehicles[0].commander
+            assert commander.armed and commander.inputs.last_gcs > float("-inf")
+            assert [e.event for e in stub.vehicles[0].log][-1] == "armed"
+        finally:
+            drone.mav.destroy()
