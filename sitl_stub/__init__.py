@@ -22,9 +22,11 @@ The simulation and its I/O:
 
 - ``server``         ``Stub``: composes the parts below, one tick at a time
 - ``clock``          simulated time and the ticking task
-- ``links``          UDP endpoints, partner latching, bundling, loss and latency
+- ``links``          one link of every vehicle (API, ground station): UDP endpoints,
+                     partner latching, bundling, loss and latency
 - ``dynamics``       point masses for all vehicles at once (numpy)
-- ``telemetry``      stream rates (PX4 onboard profile), scheduler, message builders
+- ``telemetry``      stream rates (PX4's onboard and ground-station links), schedulers,
+                     message builders
 - ``wire``           MAVLink 2 framing with a fast CRC (pymavlink supplies definitions)
 - ``signing``        MAVLink 2 message signing
 - ``geo``            local metres <-> lat/lon (PX4's spherical projection), mission frame

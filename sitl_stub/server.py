@@ -33,7 +33,7 @@ from .collisions import CollisionMonitor
 from .dynamics import Fleet, Snapshot
 from .faults import FaultPlan, FaultSchedule, LinkFaults
 from .geo import PX4_DEFAULT_HOME, GeoPoint, MissionFrame
-from .links import API_BASE_PORT, API_LINK, GCS_LINK, GCS_PORT, Address, Links
+from .links import API_BASE_PORT, API_LINK, GCS_LINK, Address, Links
 from .mission_file import MissionInfo, StartSpec, grid_starts
 from .params import ParamStore
 from .receiver import Receiver
@@ -50,12 +50,16 @@ EVERY_LINK = frozenset({"COMMAND_ACK", "STATUSTEXT"})
 
 @dataclass
 class StubConfig:
-    """Everything that defines a stub run (the CLI builds one of these)."""
+    """Everything that defines a stub run (the CLI builds one of these).
+
+    In-process, a stub opens its ground-station link only when given ``gcs_port``: a test
+    then never talks to whatever ground station listens on this machine's 14550. The
+    ``sitl-stub`` program opens it on GCS_PORT unless told otherwise, as PX4 SITL does."""
 
     vehicles: int | None = None
     base_port: int = API_BASE_PORT
     bind_base_port: int = 0  # 0: each vehicle binds an ephemeral port
-    gcs_port: int | None = GCS_PORT  # every ground-station link sends here; None: no such link
+    gcs_port: int | None = None  # every ground-station link sends here; None: no such link
     gcs_bind_base_port: int = 0  # 0: ephemeral; PX4 SITL binds PX4_GCS_BIND_BASE_PORT + i
     speed: float = 1.0
     home: GeoPoint | None = None

@@ -3,10 +3,10 @@
 Against the bundled stub, started standalone as a subprocess: watch alone on the
 vehicles' ports (silent, so the stub's own count of what it received is the proof), and
 watch beside MAVSDK, which flies the vehicles and forwards their links to watch the way
-a MAVLink router would. The stub has one MAVLink endpoint per vehicle and latches the
-first sender as its only partner, so two ground stations can only share a vehicle
-through such a forwarder; PX4 SITL itself has two links (14550 for the GCS, 14540 + i
-for the API) and needs none.
+a MAVLink router would. Each of the stub's links latches its first sender as its only
+partner, so two ground stations on one API link need such a forwarder; a ground station
+on the stub's ground-station link (PX4 SITL's 14550) needs none:
+``tests/fly/test_fly_gcs_link.py`` watches a ``fly`` flight there.
 
 On scripted vehicles (loopback sockets): what watch puts on the wire, a vehicle lost and
 heard again, an unknown origin. Every wait is on a condition with a deadline.
@@ -83,7 +83,9 @@ async def stub(tmp_path: Path) -> AsyncIterator[tuple[EmbeddedStub, Mission, int
     mission = line_formation(N)
     base = free_base_port(N)
     async with EmbeddedStub(
-        mission, tmp_path / "stub", StubOptions(speed=SPEED, base_port=base)
+        mission,
+        tmp_path / "stub",
+        StubOptions(speed=SPEED, base_port=base, extra_args=["--no-gcs-link"]),
     ) as process:
         yield process, mission, base
 

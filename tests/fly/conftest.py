@@ -54,13 +54,18 @@ async def fly_file(
     stub_args: list[str] | None = None,
     viewers: Sequence[Viewer] = (),
     operator: OperatorChannel | None = None,
+    gcs_port: int | None = None,
 ) -> FlyOutcome:
+    """Fly ``path`` on the embedded stub. Its ground-station link is off unless a test
+    watches it on ``gcs_port``: a flight never meets another ground station listening on
+    this machine's 14550, and the accelerated stub stays light."""
     mission = load_mission(path)
+    gcs = ["--no-gcs-link"] if gcs_port is None else [f"--gcs-port={gcs_port}"]
     opts = FlyOptions(
         log_dir=log_dir,
         sitl_speed=speed,
         base_port=next_base(mission.vehicles.n),
-        stub_args=stub_args or [],
+        stub_args=[*gcs, *(stub_args or [])],
         live=False,
         viewers=viewers,
         operator=operator,

@@ -126,6 +126,7 @@ def _stub(n: int, base: int, tmp: Path, name: str) -> subprocess.Popen[bytes]:
             str(base),
             "--rates",
             "light",
+            "--no-gcs-link",
         ],
         stdout=subprocess.PIPE,
         stderr=open(tmp / f"{name}.err", "wb"),  # noqa: SIM115

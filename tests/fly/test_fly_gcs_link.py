@@ -114,7 +114,7 @@ async def test_mavsdk_on_the_gcs_port_watches_the_whole_swarm_while_fly_flies(
     watcher = Watcher(free_base_port(1))
     await watcher.start()
     try:
-        outcome = await fly_file(path, tmp_path / "log", stub_args=[f"--gcs-port={watcher.port}"])
+        outcome = await fly_file(path, tmp_path / "log", gcs_port=watcher.port)
     finally:
         await watcher.stop()
     assert outcome.result.ok and outcome.result.phase == Phase.DONE, outcome.result.reason
@@ -146,7 +146,7 @@ async def test_watch_on_the_gcs_port_follows_a_one_vehicle_fly_flight(tmp_path: 
     port = free_base_port(1)
     link = parse_link(f"udpin://127.0.0.1:{port}")
     async with watching(mission, [link], clock_speed=5.0) as run:
-        outcome = await fly_file(path, tmp_path / "log", stub_args=[f"--gcs-port={port}"])
+        outcome = await fly_file(path, tmp_path / "log", gcs_port=port)
         watched = await run.stop()
     assert outcome.result.ok and outcome.result.phase == Phase.DONE, outcome.result.reason
     seen = run.viewer

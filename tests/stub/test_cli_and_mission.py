@@ -132,7 +132,8 @@ async def test_collision_recorded_in_flight(base_port: int) -> None:
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_cli_ready_line_signal_and_report(tmp_path: Path, sig: int) -> None:
-    base = free_base_port(5)
+    base = free_base_port(6)
+    gcs_port = base + 5
     report = tmp_path / "report.json"
     mission = REPO / "missions" / "line_formation.yaml"
     proc = subprocess.Popen(
@@ -152,6 +153,8 @@ def test_cli_ready_line_signal_and_report(tmp_path: Path, sig: int) -> None:
             str(report),
             "--kill",
             "2@1",
+            "--gcs-port",
+            str(gcs_port),
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -162,7 +165,10 @@ def test_cli_ready_line_signal_and_report(tmp_path: Path, sig: int) -> None:
     try:
         assert proc.stdout is not None
         line = proc.stdout.readline()
-        assert line.startswith(f"sitl-stub: 5 vehicles up, sending to 127.0.0.1:{base}..{base + 4}")
+        assert line.startswith(
+            f"sitl-stub: 5 vehicles up, sending to 127.0.0.1:{base}..{base + 4}, "
+            f"GCS link to :{gcs_port}"
+        )
         # Vehicle 2 talks to base + 1 until it is killed at t = 1 s: wait for its silence.
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.bind(("127.0.0.1", base + 1))
@@ -191,6 +197,8 @@ def test_cli_ready_line_signal_and_report(tmp_path: Path, sig: int) -> None:
     v0 = data["vehicles"][0]
     assert set(v0) >= {"position", "local_ned", "mode", "armed", "log", "start"}
     assert math.dist(v0["position"][:2], v0["start"]) < 1e-3
+    assert {v["gcs_target_port"] for v in data["vehicles"]} == {gcs_port}
+    assert len({v["gcs_local_port"] for v in data["vehicles"]} - {None}) == 5
 
 
 def test_cli_rejects_bad_arguments() -> None:

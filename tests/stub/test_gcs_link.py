@@ -172,7 +172,8 @@ async def test_commands_and_parameters_work_on_the_gcs_link(link_ports: tuple[in
 
 
 async def test_no_gcs_link_when_switched_off(link_ports: tuple[int, int]) -> None:
-    """``gcs_port=None`` (``--no-gcs-link``): the API link only, nothing to the GCS port."""
+    """``gcs_port=None`` (in-process, the default; ``--no-gcs-link``): the API link only,
+    nothing to the GCS port."""
     base, gcs_port = link_ports
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sink.bind(("127.0.0.1", gcs_port))
