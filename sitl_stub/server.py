@@ -234,7 +234,7 @@ class Stub:
         return self.roster.index_of(sysid)
 
     def kill(self, sysid: int) -> None:
-        """The vehicle's link goes silent both ways (it keeps flying on its failsafes)."""
+        """Every link of the vehicle goes silent both ways (it keeps flying on its failsafes)."""
         i = self.index_of(sysid)
         if self.link_faults.kill(i):
             self.vehicles[i].record(self.sim_time, "link killed")
@@ -249,7 +249,7 @@ class Stub:
         self.config.faults.drop = probability
 
     def set_link_drop(self, sysid: int, up: float | None = None, down: float | None = None) -> None:
-        """Extra loss on one vehicle's link, per direction (1.0 = that direction is dead)."""
+        """Extra loss on one vehicle's links, per direction (1.0 = that direction is dead)."""
         self.link_faults.set_link_drop(self.index_of(sysid), up, down)
 
     def set_latency(self, seconds: float) -> None:

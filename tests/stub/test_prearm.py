@@ -164,8 +164,8 @@ async def test_prearm_is_false_until_a_gcs_heartbeat_on_either_link(
     and rcAndDataLinkCheck.cpp refuses arming until a GCS heartbeat arrives on any
     instance; SYS_STATUS's PREARM_CHECK bit says so (health only, never present or
     enabled: SYS_STATUS.hpp). An onboard controller's heartbeat is no GCS. Measured on
-    PX4 SITL with NAV_DLL_ACT 2: bit clear, arming refused, then set 0.5 s after the first
-    GCS heartbeat, on both links, and arming accepted."""
+    PX4 SITL with NAV_DLL_ACT 2: bit clear, arming refused, then set within 0.5 s of the
+    first GCS heartbeat, on both links, and arming accepted."""
     base, gcs_port = link_ports
     cfg = StubConfig(vehicles=1, base_port=base, gcs_port=gcs_port, speed=4.0)
     async with Stub(cfg) as stub:
