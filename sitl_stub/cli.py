@@ -14,7 +14,7 @@ from pathlib import Path
 from . import telemetry
 from .faults import FaultPlan, parse_at, parse_charge
 from .geo import parse_home
-from .links import PX4_LAST_OWN_PORT_INSTANCE
+from .links import API_BASE_PORT, GCS_PORT, PX4_GCS_BIND_BASE_PORT, PX4_LAST_OWN_PORT_INSTANCE
 from .mission_file import MissionError, load
 from .server import Stub, StubConfig
 
@@ -25,15 +25,20 @@ def _parser() -> argparse.ArgumentParser:
         description="MAVLink point-mass vehicles that behave like PX4 SITL toward a GCS.",
     )
     parser.add_argument("--vehicles", type=int, default=None, help="number of vehicles")
-    parser.add_argument("--base-port", type=int, default=14540, help="vehicle i sends to this + i")
+    parser.add_argument(
+        "--base-port",
+        type=int,
+        default=API_BASE_PORT,
+        help="vehicle i's API link sends to this + i",
+    )
     wiring = parser.add_mutually_exclusive_group()
     wiring.add_argument(
         "--shared-port",
         type=int,
         default=None,
         metavar="P",
-        help="every vehicle sends to this one port (a radio, a router endpoint): "
-        "one GCS link for all, told apart by system id",
+        help="every vehicle's API link sends to this one port (a radio, a router "
+        "endpoint): one GCS link for all, told apart by system id",
     )
     wiring.add_argument(
         "--px4-ports",
@@ -45,7 +50,26 @@ def _parser() -> argparse.ArgumentParser:
         "--bind-base-port",
         type=int,
         default=0,
-        help="vehicle i binds this + i (default: an ephemeral port each)",
+        help="vehicle i's API link binds this + i (default: an ephemeral port each)",
+    )
+    parser.add_argument(
+        "--gcs-port",
+        type=int,
+        default=GCS_PORT,
+        help=f"every vehicle's ground-station link sends here (default {GCS_PORT}, "
+        "where QGroundControl listens) until a ground station talks to it",
+    )
+    parser.add_argument(
+        "--gcs-bind-base-port",
+        type=int,
+        default=0,
+        help="vehicle i's ground-station link binds this + i (PX4 SITL: "
+        f"{PX4_GCS_BIND_BASE_PORT}; default: an ephemeral port each)",
+    )
+    parser.add_argument(
+        "--no-gcs-link",
+        action="store_true",
+        help="no ground-station link: the API link only",
     )
     parser.add_argument(
         "--speed", type=float, default=1.0, help="simulated seconds per wall second"
@@ -61,14 +85,14 @@ def _parser() -> argparse.ArgumentParser:
         "--rates",
         choices=sorted(telemetry.PROFILES),
         default="onboard",
-        help="telemetry rate profile",
+        help="telemetry rate profile (light: both links)",
     )
     parser.add_argument(
         "--rate",
         action="append",
         default=[],
         metavar="MSG=HZ",
-        help="override one stream's rate, e.g. LOCAL_POSITION_NED=50",
+        help="override one stream's rate on the API link, e.g. LOCAL_POSITION_NED=50",
     )
     parser.add_argument(
         "--param",
@@ -146,6 +170,10 @@ def config_from_args(args: argparse.Namespace) -> StubConfig:
         raise SystemExit("sitl-stub: --shared-port must be a port number in 1..65535")
     if args.vehicles is None and mission is None:
         raise SystemExit("sitl-stub: give --vehicles N or --mission FILE")
+    if not 0 < args.gcs_port < 65536:
+        raise SystemExit(
+            f"sitl-stub: --gcs-port must be a UDP port (1..65535), got {args.gcs_port}"
+        )
     try:
         rates = {telemetry.stream_id(name): hz for name, hz in _pairs(args.rate, "rate")}
         faults = FaultPlan(
@@ -163,6 +191,8 @@ def config_from_args(args: argparse.Namespace) -> StubConfig:
         shared_port=args.shared_port,
         px4_ports=args.px4_ports,
         bind_base_port=args.bind_base_port,
+        gcs_port=None if args.no_gcs_link else args.gcs_port,
+        gcs_bind_base_port=args.gcs_bind_base_port,
         speed=args.speed,
         home=args.home,
         mission=mission,
@@ -214,9 +244,10 @@ async def run(config: StubConfig, report: Path | None, duration: float | None) -
         # pymavlink) out of the collector's full passes, which would stall every vehicle.
         gc.collect()
         gc.freeze()
+        gcs = "no GCS link" if config.gcs_port is None else f"GCS link to :{config.gcs_port}"
         print(
             f"sitl-stub: {stub.n} vehicles up, sending to {_wiring(config, stub.n)}, "
-            f"speed {config.speed:g}x",
+            f"{gcs}, speed {config.speed:g}x",
             flush=True,
         )
         while not stop.is_set() and stub.running:

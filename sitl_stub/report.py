@@ -8,6 +8,7 @@ Schema (distances in metres, times in simulated seconds)::
     vehicles[]:
       sysid, index, target_port (where it sends until it has a partner),
       partner [host, port] (where it sends now), local_port (bound), start [x, y]
+      gcs_target_port, gcs_local_port     the ground-station link (null without it)
       position [east, north, up]          mission frame, from home
       local_ned [n, e, d], velocity_ned   vehicle frame (origin = its start)
       armed, mode ("OFFBOARD", "AUTO.LOITER", ...), killed, battery (0..1)
@@ -17,7 +18,7 @@ Schema (distances in metres, times in simulated seconds)::
     collisions[]: {kind "vehicle"|"obstacle", a sysid, b sysid|obstacle index,
                    t_start, t_end (null while in contact), min_distance}
     datagrams {in, out, messages_out, dropped_by_fault, handler_errors,
-               rejected_unsigned_or_bad_signature, last_error}
+               rejected_unsigned_or_bad_signature, last_error}   both links together
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ def vehicles(stub: Stub) -> list[dict[str, Any]]:
     """One entry per vehicle, in index order."""
     world = stub.collisions.world(stub.fleet.pos)
     local_ports = stub.local_ports
+    gcs_ports = stub.gcs_local_ports
     entries = []
     for i, vehicle in enumerate(stub.vehicles):
         start = stub.roster.starts[i]
@@ -58,6 +60,8 @@ def vehicles(stub: Stub) -> list[dict[str, Any]]:
                 "target_port": stub.links.targets[i],
                 "partner": list(stub.links.partners[i]),
                 "local_port": local_ports[i] if local_ports else None,
+                "gcs_target_port": stub.config.gcs_port,
+                "gcs_local_port": gcs_ports[i] if gcs_ports else None,
                 "start": [start.x, start.y],
                 "position": _rounded(world[i]),
                 "local_ned": _rounded(stub.fleet.pos[i]),
