@@ -3,7 +3,8 @@
 PX4 answers every COMMAND_LONG addressed to it with a COMMAND_ACK naming the command;
 IN_PROGRESS means "wait longer", anything but ACCEPTED is a refusal, and the reason is
 usually in a STATUSTEXT sent just before the ACK. Retries resend with an incremented
-``confirmation`` as MAVLink specifies (MAVSDK: 0.5 s timeout, 3 retries).
+``confirmation`` as MAVLink specifies (MAVSDK: 0.5 s timeout, 3 retries; the policy here:
+:mod:`~swarm_ctl.mavlink.retry`).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.clock import VehicleClock
-from swarm_ctl.mavlink import gcs, px4_modes
+from swarm_ctl.mavlink import gcs, px4_modes, retry
 from swarm_ctl.mavlink.connection import MavConnection
 from swarm_ctl.mavlink.fleet import FleetState
 from swarm_ctl.mavlink.mailbox import Mailbox
@@ -77,8 +78,8 @@ async def command_long(
     clock: VehicleClock,
     command: int,
     params: tuple[float, ...],
-    timeout: float = 0.5,
-    retries: int = 3,
+    timeout: float = retry.ANSWER_TIMEOUT,
+    retries: int = retry.TRIES - 1,
     in_progress_timeout: float = 10.0,
 ) -> None:
     """Send a command to vehicle ``conn.index`` and wait for ACCEPTED.

@@ -17,6 +17,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from swarm_ctl.mavlink import retry
 from swarm_ctl.mavlink.connection import MavConnection
 from swarm_ctl.mavlink.mailbox import Mailbox
 
@@ -77,7 +78,7 @@ async def _exchange(
         for _ in range(tries):
             conn.send(msg)
             try:
-                return await asyncio.wait_for(queue.get(), 0.5)
+                return await asyncio.wait_for(queue.get(), retry.ANSWER_TIMEOUT)
             except TimeoutError:
                 continue
         raise ParamError(system_id, f"no PARAM_VALUE for {name} after {tries} tries")
@@ -86,7 +87,7 @@ async def _exchange(
 
 
 async def read_param(
-    conn: MavConnection, router: Mailbox, system_id: int, name: str, tries: int = 3
+    conn: MavConnection, router: Mailbox, system_id: int, name: str, tries: int = retry.TRIES
 ) -> tuple[float, int]:
     """(value, MAV_PARAM_TYPE) of parameter ``name``."""
     req = mavlink2.MAVLink_param_request_read_message(
@@ -100,7 +101,12 @@ async def read_param(
 
 
 async def set_param(
-    conn: MavConnection, router: Mailbox, system_id: int, name: str, value: float, tries: int = 3
+    conn: MavConnection,
+    router: Mailbox,
+    system_id: int,
+    name: str,
+    value: float,
+    tries: int = retry.TRIES,
 ) -> None:
     """Set ``name`` to ``value`` and check the vehicle's echo."""
     _, ptype = await read_param(conn, router, system_id, name, tries)
