@@ -1,21 +1,46 @@
-"""``sitl-stub``: run N simulated PX4 vehicles until Ctrl-C / SIGTERM, then report."""
+"""``sitl-stub``: run N simulated PX4 vehicles until Ctrl-C / SIGTERM, then report.
+
+The report (``--report``) is written on every way out: a signal, the simulated
+``--duration``, an internal error, and the death of the process that started the stub
+(``--parent-watch``: its stdin closing, and on Linux PR_SET_PDEATHSIG), so a stub
+started by a controller never outlives it and never takes its ground truth with it.
+"""
 
 from __future__ import annotations
 
 import argparse
 import asyncio
 import contextlib
+import ctypes
 import gc
 import json
+import os
 import signal
+import stat
 import sys
+import traceback
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from . import telemetry
-from .faults import FaultPlan, parse_at
+from .faults import FaultPlan, parse_ack_drop, parse_at
 from .geo import parse_home
 from .mission_file import MissionError, load
 from .server import Stub, StubConfig
+
+
+def _typed(parse: Callable[[str], Any]) -> Callable[[str], Any]:
+    """An argparse type that shows the parser's own message, not "invalid value"."""
+
+    def convert(text: str) -> Any:
+        try:
+            return parse(text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    convert.__name__ = parse.__name__
+    return convert
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -64,12 +89,14 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--drop", type=float, default=0.0, help="datagram loss probability, each way"
     )
-    parser.add_argument("--latency", type=float, default=0.0, help="added delay each way, wall s")
+    parser.add_argument(
+        "--latency", type=float, default=0.0, help="added delay each way, simulated s"
+    )
     parser.add_argument(
         "--kill",
         action="append",
         default=[],
-        type=parse_at,
+        type=_typed(parse_at),
         metavar="ID@T",
         help="vehicle ID goes silent at simulated time T",
     )
@@ -77,9 +104,24 @@ def _parser() -> argparse.ArgumentParser:
         "--battery-fail",
         action="append",
         default=[],
-        type=parse_at,
+        type=_typed(parse_at),
         metavar="ID@T",
         help="vehicle ID's battery fails at simulated time T",
+    )
+    parser.add_argument(
+        "--drop-ack",
+        action="append",
+        default=[],
+        type=_typed(parse_ack_drop),
+        metavar="ID[:COMMAND]@T",
+        help="from simulated time T vehicle ID carries out its commands (COMMAND only, a "
+        "MAV_CMD name or number) but their COMMAND_ACKs are lost",
+    )
+    parser.add_argument(
+        "--parent-watch",
+        action="store_true",
+        help="stop (and report) when the parent process dies: stdin closing, and on "
+        "Linux PR_SET_PDEATHSIG",
     )
     parser.add_argument(
         "--tick",
@@ -122,10 +164,16 @@ def config_from_args(args: argparse.Namespace) -> StubConfig:
         raise SystemExit("sitl-stub: give --vehicles N or --mission FILE")
     try:
         rates = {telemetry.stream_id(name): hz for name, hz in _pairs(args.rate, "rate")}
-        faults = FaultPlan(args.drop, args.latency, list(args.kill), list(args.battery_fail))
+        faults = FaultPlan(
+            args.drop,
+            args.latency,
+            list(args.kill),
+            list(args.battery_fail),
+            list(args.drop_ack),
+        )
     except ValueError as exc:
         raise SystemExit(f"sitl-stub: {exc}") from exc
-    return StubConfig(
+    config = StubConfig(
         vehicles=args.vehicles,
         base_port=args.base_port,
         bind_base_port=args.bind_base_port,
@@ -139,40 +187,124 @@ def config_from_args(args: argparse.Namespace) -> StubConfig:
         faults=faults,
         tick=args.tick,
     )
+    try:
+        faults.check(start.sysid for start in config.starts())
+    except ValueError as exc:
+        raise SystemExit(f"sitl-stub: {exc}") from exc
+    return config
 
 
-async def run(config: StubConfig, report: Path | None, duration: float | None) -> int:
-    """Run until a signal (or the simulated duration), then print and write the summary."""
+async def run(
+    config: StubConfig, report: Path | None, duration: float | None, parent_watch: bool = False
+) -> int:
+    """Run until a signal, the simulated duration, an internal error or (``parent_watch``)
+    the parent's death; the summary is written on each of these ways out."""
     stop = asyncio.Event()
+    why: list[str] = []
     loop = asyncio.get_running_loop()
+
+    def stop_for(reason: str) -> None:
+        if reason not in why:  # both parent watchdogs may fire
+            why.append(reason)
+        stop.set()
+
     for sig in (signal.SIGINT, signal.SIGTERM):
-        loop.add_signal_handler(sig, stop.set)
-    async with Stub(config) as stub:
-        # PX4 has no garbage collector: keep the process's start-up heap (numpy, scipy,
-        # pymavlink) out of the collector's full passes, which would stall every vehicle.
-        gc.collect()
-        gc.freeze()
-        first, last = config.base_port, config.base_port + stub.n - 1
-        print(
-            f"sitl-stub: {stub.n} vehicles up, sending to {config.target_host}:{first}..{last}, "
-            f"speed {config.speed:g}x",
-            flush=True,
-        )
-        while not stop.is_set() and stub.running:
-            if duration is not None and stub.sim_time >= duration:
-                break
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(stop.wait(), timeout=0.1)
-        truth = stub.truth()
+        loop.add_signal_handler(sig, stop_for, signal.Signals(sig).name)
+    if parent_watch:
+        _watch_parent(loop, lambda: stop_for("parent died"))
+    stub = Stub(config)
+    truth: dict[str, Any] | None = None
+    try:
+        async with stub:
+            # PX4 has no garbage collector: keep the process's start-up heap (numpy, scipy,
+            # pymavlink) out of the collector's full passes, which would stall every vehicle.
+            gc.collect()
+            gc.freeze()
+            first, last = config.base_port, config.base_port + stub.n - 1
+            _say(
+                f"sitl-stub: {stub.n} vehicles up, sending to {config.target_host}:"
+                f"{first}..{last}, speed {config.speed:g}x"
+            )
+            while not stop.is_set() and stub.running:
+                if duration is not None and stub.sim_time >= duration:
+                    why.append("duration")
+                    break
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(stop.wait(), timeout=0.1)
+            if stub.crashed:
+                why.append("internal error: " + stub.crashed.strip().splitlines()[-1])
+            truth = stub.truth()
+    except BaseException as exc:
+        if not isinstance(exc, asyncio.CancelledError | KeyboardInterrupt):
+            why.append(f"error: {type(exc).__name__}: {exc}")
+        raise
+    finally:
+        _write_report(report, stub, truth, why)
     collisions = truth["collisions"]
-    print(
-        f"sitl-stub: stopped at t={truth['sim_time']:.1f}s, {len(collisions)} collisions, "
-        f"real-time factor {truth['realtime_factor']:.2f}",
-        flush=True,
+    _say(
+        f"sitl-stub: stopped at t={truth['sim_time']:.1f}s ({', '.join(why) or 'stopped'}), "
+        f"{len(collisions)} collisions, real-time factor {truth['realtime_factor']:.2f}"
     )
-    if report is not None:
-        report.write_text(json.dumps(truth, indent=1))
     return 1 if stub.crashed else 0
+
+
+def _write_report(
+    path: Path | None, stub: Stub, truth: dict[str, Any] | None, why: list[str]
+) -> None:
+    """The ground truth as of now, with why the stub stopped; never raises (it runs on
+    the way out, where a second error would hide the first)."""
+    if path is None:
+        return
+    try:
+        data = truth if truth is not None else stub.truth()
+        data = {**data, "exit": ", ".join(why) or "stopped"}
+        path.write_text(json.dumps(data, indent=1))
+    except Exception:  # e.g. the stub never bound its sockets
+        traceback.print_exc(file=sys.stderr)
+
+
+def _say(line: str) -> None:
+    """A line on stdout, which may be a pipe whose reader is gone (a killed controller):
+    that loses the line, never the report."""
+    with contextlib.suppress(OSError, ValueError):
+        print(line, flush=True)
+
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _watch_parent(loop: asyncio.AbstractEventLoop, on_death: Any) -> None:
+    """Call ``on_death`` when the parent process dies.
+
+    Two watchdogs, either suffices: stdin (a pipe the parent holds open) reaching EOF,
+    which works on any OS, and Linux's PR_SET_PDEATHSIG, which turns the parent's death
+    into a SIGHUP (the stub has no terminal to hang up) even if stdin was inherited by
+    someone else.
+    """
+    parent = os.getppid()
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGHUP)
+        loop.add_signal_handler(signal.SIGHUP, on_death)
+    if os.getppid() != parent or parent == 1:  # it died before the watch was set
+        loop.call_soon(on_death)
+    fd = sys.stdin.fileno() if sys.stdin is not None else -1
+    if fd < 0 or not stat.S_ISFIFO(os.fstat(fd).st_mode):
+        return  # only a pipe from the parent says anything by closing (never a terminal)
+
+    def readable() -> None:
+        try:
+            data = os.read(fd, 4096)
+        except BlockingIOError:
+            return
+        except OSError:
+            data = b""
+        if not data:
+            loop.remove_reader(fd)
+            on_death()
+
+    os.set_blocking(fd, False)
+    loop.add_reader(fd, readable)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -180,7 +312,7 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     config = config_from_args(args)
     try:
-        return asyncio.run(run(config, args.report, args.duration))
+        return asyncio.run(run(config, args.report, args.duration, args.parent_watch))
     except OSError as exc:
         print(f"sitl-stub: {exc}", file=sys.stderr)
         return 1

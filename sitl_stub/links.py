@@ -90,10 +90,18 @@ class Links:
     """All vehicles' endpoints and partners; loss and latency applied both ways."""
 
     def __init__(
-        self, n: int, target_host: str, base_port: int, faults: LinkFaults, deliver: Deliver
+        self,
+        n: int,
+        target_host: str,
+        base_port: int,
+        faults: LinkFaults,
+        deliver: Deliver,
+        speed: float = 1.0,
     ) -> None:
-        """``deliver(i, data, sender)`` gets each datagram that reaches vehicle i."""
+        """``deliver(i, data, sender)`` gets each datagram that reaches vehicle i;
+        ``speed`` (simulated s per wall s) turns the plan's latency into wall time."""
         self.faults = faults
+        self.speed = speed
         self.traffic = Traffic()
         self.partners: list[tuple[str, int]] = [(target_host, base_port + i) for i in range(n)]
         self.latched = [False] * n
@@ -143,7 +151,7 @@ class Links:
     def _send_datagram(self, i: int, data: bytes) -> None:
         if self.faults.lose_downlink(i):
             return
-        latency = self.faults.plan.latency
+        latency = self.faults.plan.latency / self.speed
         if latency > 0:
             asyncio.get_running_loop().call_later(latency, self._transmit, i, data)
         else:
@@ -164,7 +172,7 @@ class Links:
         """A datagram read from vehicle i's socket: lost, delayed, or delivered."""
         if self.faults.lose_uplink(i):
             return
-        latency = self.faults.plan.latency
+        latency = self.faults.plan.latency / self.speed
         if latency > 0:
             asyncio.get_running_loop().call_later(latency, self._arrive, i, data, sender)
         else:

@@ -14,8 +14,9 @@ Schema (distances in metres, times in simulated seconds)::
       log [{t, event}]                    modes, arming, failsafes, faults
     collisions[]: {kind "vehicle"|"obstacle", a sysid, b sysid|obstacle index,
                    t_start, t_end (null while in contact), min_distance}
-    datagrams {in, out, messages_out, dropped_by_fault, handler_errors,
-               rejected_unsigned_or_bad_signature, last_error}
+    datagrams {in, out, messages_out, dropped_by_fault, acks_dropped_by_fault,
+               handler_errors, rejected_unsigned_or_bad_signature, last_error}
+    exit                                  why the stub stopped (the CLI's report only)
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    from .faults import LinkFaults
     from .links import Traffic
     from .server import Stub
 
@@ -38,7 +40,7 @@ def truth(stub: Stub) -> dict[str, Any]:
         "safety_radius": stub.collisions.radius,
         "vehicles": vehicles(stub),
         "collisions": [contact.as_dict() for contact in stub.collisions.contacts],
-        "datagrams": datagrams(stub.links.traffic, stub.link_faults.dropped),
+        "datagrams": datagrams(stub.links.traffic, stub.link_faults),
     }
 
 
@@ -70,12 +72,13 @@ def vehicles(stub: Stub) -> list[dict[str, Any]]:
     return entries
 
 
-def datagrams(traffic: Traffic, dropped_by_fault: int) -> dict[str, Any]:
+def datagrams(traffic: Traffic, faults: LinkFaults) -> dict[str, Any]:
     return {
         "in": traffic.datagrams_in,
         "out": traffic.datagrams_out,
         "messages_out": traffic.messages_out,
-        "dropped_by_fault": dropped_by_fault,
+        "dropped_by_fault": faults.dropped,
+        "acks_dropped_by_fault": faults.acks_dropped,
         "handler_errors": traffic.handler_errors,
         "rejected_unsigned_or_bad_signature": traffic.unsigned_dropped,
         "last_error": traffic.last_error,

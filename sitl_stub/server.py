@@ -95,6 +95,7 @@ class Stub:
     def __init__(self, config: StubConfig) -> None:
         self.config = config
         self.roster = roster = Roster(config.starts(), config.origin_home())
+        config.faults.check(roster.sysids)  # ValueError, before anything is bound
         self.n = len(roster.starts)
         self.vehicles = [self._vehicle(sysid) for sysid in roster.sysids]
         self.fleet = Fleet(self.n)
@@ -114,7 +115,12 @@ class Stub:
         self.link_faults = LinkFaults(config.faults, config.seed, self.n)
         self.fault_schedule = FaultSchedule(config.faults)
         self.links = Links(
-            self.n, config.target_host, config.base_port, self.link_faults, self._on_datagram
+            self.n,
+            config.target_host,
+            config.base_port,
+            self.link_faults,
+            self._on_datagram,
+            config.speed,
         )
         self.clock = SimClock(config.speed, config.tick)
         self._guidance_changed: set[int] = set()
@@ -205,6 +211,7 @@ class Stub:
         self.link_faults.set_link_drop(self.index_of(sysid), up, down)
 
     def set_latency(self, seconds: float) -> None:
+        """Simulated seconds added to every datagram, each way."""
         self.config.faults.latency = seconds
 
     def position_world(self, sysid: int) -> tuple[float, float, float]:
@@ -284,6 +291,8 @@ class Stub:
         frames: list[bytes] = []
         for action in actions:
             if isinstance(action, Out):
+                if action.name == "COMMAND_ACK" and self._ack_lost(i, action.fields["command"]):
+                    continue
                 frames.append(self.encoder.frame(i, action.name, action.fields))
             elif isinstance(action, SetInterval):
                 self.scheduler.set_interval(i, action.msgid, action.interval, self.sim_time)
@@ -297,6 +306,14 @@ class Stub:
                 )
         if frames and not self.link_faults.killed[i]:
             self.links.send(i, frames)
+
+    def _ack_lost(self, i: int, command: int) -> bool:
+        """The plan's --drop-ack: the command was carried out, its ACK never leaves."""
+        sysid = self.roster.sysids[i]
+        if not self.fault_schedule.ack_lost(sysid, command, self.sim_time):
+            return False
+        self.link_faults.acks_dropped += 1
+        return True
 
     def _on_datagram(self, i: int, data: bytes, sender: Address) -> None:
         """A datagram that reached vehicle i: latch the partner, check signatures, handle."""

@@ -1,7 +1,8 @@
 """The ``swarm-ctl`` command line: validate, simulate and fly missions.
 
 Every user-facing failure (a bad mission file, a vehicle that refuses) ends as one
-line per problem on stderr and a non-zero exit; tracebacks are for bugs only.
+line per problem on stderr and a non-zero exit; tracebacks are for bugs only. The exit
+codes are :class:`swarm_ctl.flight.outcome.Exit` (README, "Exit codes").
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from swarm_ctl.cli_options import (
     Listen,
     read_token,
 )
+from swarm_ctl.flight.outcome import Exit
 from swarm_ctl.flight.relay import EventRelay
 from swarm_ctl.flight.signals import stop_on_signals
 from swarm_ctl.mavlink.links import SITL_BASE_PORT
@@ -32,7 +34,7 @@ if TYPE_CHECKING:
     from swarm_ctl.view.serialize import Mode
     from swarm_ctl.view.viewer import Viewer
 
-EXIT_BAD_INPUT = 2
+EXIT_BAD_INPUT = Exit.BAD_INPUT
 
 
 def _announce_compile() -> None:
@@ -232,11 +234,17 @@ def fly(
     mqtt_url: str | None,
     mqtt_ca: str | None,
 ) -> None:
-    """Fly MISSION over MAVLink: the bundled stub unless the mission names links."""
+    """Fly MISSION over MAVLink: the bundled stub unless the mission names links.
+
+    Exit 0 only when every vehicle that took off landed and disarmed, nothing collided
+    and the formation was reached; otherwise the last line says why and the code says
+    which (3 not formed, 4 collision, 5 still armed, 6 vehicle lost, 7 aborted,
+    8 simulator died, 9 nothing took off)."""
     from swarm_ctl.flight.embedded_stub import StubError
     from swarm_ctl.flight.fly import FlyOptions
     from swarm_ctl.flight.fly import fly as fly_mission
     from swarm_ctl.flight.operator import OperatorChannel
+    from swarm_ctl.flight.port_probe import PortsInUse
     from swarm_ctl.flight.px4_sitl import Px4Error
     from swarm_ctl.view import serialize
 
@@ -262,18 +270,12 @@ def fly(
     )
     try:
         outcome = asyncio.run(fly_mission(loaded, Path(mission), opts))
-    except (StubError, Px4Error, OSError) as exc:
+    except (StubError, Px4Error, PortsInUse, OSError) as exc:
         click.echo(f"{mission}: {exc}", err=True)
-        sys.exit(1)
-    result = outcome.result
-    if result.ok:
-        click.echo(f"mission {loaded.name}: done, log in {out}")
-        return
-    click.echo(
-        f"mission {loaded.name}: aborted in phase {result.phase}: {result.reason} (log in {out})",
-        err=True,
-    )
-    sys.exit(1)
+        sys.exit(Exit.NOT_STARTED)
+    verdict = outcome.verdict
+    click.echo(verdict.line(loaded.name, out), err=not verdict.ok)
+    sys.exit(verdict.code)
 
 
 @main.command()

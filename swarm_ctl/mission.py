@@ -6,6 +6,12 @@ validates it with pydantic and turns every problem into a :class:`MissionError` 
 print them and exit 2 instead of showing a traceback. The model is the only place that
 knows the file format; the control core gets plain numbers via
 :attr:`Mission.control_params`.
+
+Every number has physical bounds (the ``Field(ge=..., le=...)`` below, the table in
+``docs/mission-format.md``): a spacing of 1e300 m or a gain of 1e300 is a typo, not a
+mission, and NaN or infinity is never a value. Beyond the single fields, the geometry
+must be possible: starts and target clear of the obstacles and inside the geofence,
+the flight altitudes inside its altitude band, one link per vehicle.
 """
 
 from __future__ import annotations
@@ -60,16 +66,46 @@ def parse_angle(value: object) -> float:
     return math.radians(number) if unit == "deg" else number
 
 
-Angle = Annotated[float, BeforeValidator(parse_angle)]
-Positive = Annotated[float, Field(gt=0)]
-NonNegative = Annotated[float, Field(ge=0)]
-Point = tuple[float, float]
+#: The largest angle a mission may write (one full turn either way).
+MAX_ANGLE = 2 * math.pi
+
+
+def parse_bounded_angle(value: object) -> float:
+    """:func:`parse_angle`, and within one turn either way (±360deg)."""
+    angle = parse_angle(value)
+    if not (math.isfinite(angle) and abs(angle) <= MAX_ANGLE):
+        raise ValueError(f"angle {value!r} is more than one turn: write it within ±360deg")
+    return angle
+
+
+# -- the bounds (docs/mission-format.md, "Bounds") --------------------------------------
+#: metres from home any position may be: far beyond a radio's range, short of the
+#: distances where the flat local frame stops being one
+MAX_DISTANCE = 100_000.0
+MAX_LENGTH = 10_000.0  # m: a radius, a range, a spacing-like length
+MAX_GAIN = 1_000.0  # Table I's gains are 0.6..90
+MAX_SPEED = 100.0  # m/s: past any multicopter (PX4's MPC_XY_VEL_MAX tops out at 20)
+MAX_ACCEL = 100.0  # m/s², about 10 g (the paper's missions need 50)
+MAX_ALTITUDE = 10_000.0  # m above home
+MAX_DURATION = 86_400.0  # s: one day
+MAX_RATE = 1_000.0  # Hz
+MAX_VEHICLES = 5000
+MAX_VEHICLE_ID = 1_000_000
+FLOAT32_MAX = 3.4028234663852886e38  # PX4 parameters travel as float32 (PARAM_SET)
+
+Angle = Annotated[float, BeforeValidator(parse_bounded_angle)]
+Coordinate = Annotated[float, Field(ge=-MAX_DISTANCE, le=MAX_DISTANCE)]
+Length = Annotated[float, Field(gt=0, le=MAX_LENGTH)]
+Gain = Annotated[float, Field(gt=0, le=MAX_GAIN)]
+Duration = Annotated[float, Field(gt=0, le=MAX_DURATION)]
+Point = tuple[Coordinate, Coordinate]
 
 
 class _Model(BaseModel):
-    """Strict base: unknown keys are errors, numbers are not silently coerced from text."""
+    """Strict base: unknown keys are errors, numbers are not silently coerced from text,
+    NaN and infinity are not numbers."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False, allow_inf_nan=False)
 
 
 class Home(_Model):
@@ -77,7 +113,9 @@ class Home(_Model):
 
     lat: Annotated[float, Field(ge=-90, le=90)] = 47.397742
     lon: Annotated[float, Field(ge=-180, le=180)] = 8.545594
-    alt: float = 488.0
+    alt: Annotated[float, Field(ge=-500, le=9000)] = (
+        488.0  # m AMSL: the Dead Sea shore to above Everest
+    )
 
 
 class StartRegion(_Model):
@@ -85,8 +123,8 @@ class StartRegion(_Model):
 
     x: Point
     y: Point
-    seed: int = 0
-    min_spacing: Positive | None = None
+    seed: Annotated[int, Field(ge=0, le=2**32 - 1)] = 0
+    min_spacing: Length | None = None
 
     @model_validator(mode="after")
     def _ordered(self) -> StartRegion:
@@ -107,7 +145,7 @@ class VehicleSpec(_Model):
     gives each vehicle its own link, and ids may then repeat across links.
     """
 
-    id: Annotated[int, Field(ge=1)]
+    id: Annotated[int, Field(ge=1, le=MAX_VEHICLE_ID)]
     start: Point
     link: str | None = None
     system_id: Annotated[int, Field(ge=1, le=MAX_SYSTEM_ID)] | None = None
@@ -139,9 +177,9 @@ class VehicleSpec(_Model):
 class Vehicles(_Model):
     """Either ``count`` vehicles placed in ``start_region``, or an explicit ``list``."""
 
-    count: Annotated[int, Field(ge=1, le=5000)] | None = None
+    count: Annotated[int, Field(ge=1, le=MAX_VEHICLES)] | None = None
     start_region: StartRegion | None = None
-    list: tuple[VehicleSpec, ...] | None = None
+    list: Annotated[tuple[VehicleSpec, ...], Field(max_length=MAX_VEHICLES)] | None = None
 
     @model_validator(mode="after")
     def _one_form(self) -> Vehicles:
@@ -160,9 +198,12 @@ class Vehicles(_Model):
                 raise ValueError(f"duplicate vehicle id(s) {dup}")
             with_link = sum(v.link is not None for v in self.list)
             if 0 < with_link < len(self.list):
+                missing = [v.id for v in self.list if v.link is None]
                 raise ValueError(
-                    "give a link for every vehicle (real aircraft) or for none (bundled stub)"
+                    "give a link for every vehicle (real aircraft) or for none (bundled "
+                    f"stub): vehicle(s) {missing} have none"
                 )
+            _one_link_each(self.list)
         return self
 
     @property
@@ -171,13 +212,29 @@ class Vehicles(_Model):
         return self.count if self.count is not None else len(self.list or ())
 
 
+def _one_link_each(vehicles: tuple[VehicleSpec, ...]) -> None:
+    """Two vehicles cannot share a link: each gets its own connection (a UDP port
+    listened on twice, or one address sent to twice, cannot tell them apart)."""
+    seen: dict[tuple[str, ...], int] = {}
+    for v in vehicles:
+        if v.link is None:
+            continue
+        link = parse_link(v.link)
+        key = ("udpin", str(link.port)) if link.kind == "udpin" else (str(link),)
+        if key in seen:
+            raise ValueError(
+                f"vehicles {seen[key]} and {v.id} share the link {v.link}: give each its own"
+            )
+        seen[key] = v.id
+
+
 class Formation(_Model):
     """Section III: the collinear formation of virtual nodes."""
 
     shape: Literal["row", "centred"] = "row"
-    spacing: Positive
+    spacing: Annotated[float, Field(ge=0.5, le=1000.0)]
     angle: Angle
-    lambda_: Annotated[float, Field(gt=0, alias="lambda")] = 0.5
+    lambda_: Annotated[float, Field(gt=0, le=1000.0, alias="lambda")] = 0.5
 
     model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
 
@@ -187,16 +244,24 @@ class Target(_Model):
 
     position: Point
     approach_angle: Angle
-    reach_radius: Positive
+    reach_radius: Length
 
 
 class CircleObstacle(_Model):
     center: Point
-    radius: Positive
+    radius: Length
 
 
 class PolylineObstacle(_Model):
-    points: Annotated[tuple[Point, ...], Field(min_length=2)]
+    points: Annotated[tuple[Point, ...], Field(min_length=2, max_length=10_000)]
+
+    @field_validator("points")
+    @classmethod
+    def _segments(cls, points: tuple[Point, ...]) -> tuple[Point, ...]:
+        for k in range(1, len(points)):
+            if points[k] == points[k - 1]:
+                raise ValueError(f"point {k} repeats point {k - 1}: a segment needs length")
+        return points
 
 
 class ObstacleSpec(_Model):
@@ -221,45 +286,52 @@ class ObstacleSpec(_Model):
 class Gains(_Model):
     """Table I of the paper (paper units); the defaults are :class:`ControlParams`'s."""
 
-    k_target: Positive = ControlParams.k_target
-    k_orientation: Positive = ControlParams.k_orientation
-    k_rep1: Positive = ControlParams.k_rep1
-    k_rep2: Positive = ControlParams.k_rep2
-    k_obs1: Positive = ControlParams.k_obs1
-    k_obs2: Positive = ControlParams.k_obs2
-    k_node_hold: Positive = ControlParams.k_node_hold
-    k_node_advance: Positive = ControlParams.k_node_advance
-    k_node_free: Positive = ControlParams.k_node_free
-    k_damp_node: Positive = ControlParams.k_damp_node
-    k_damp_target: Positive = ControlParams.k_damp_target
-    k_damp_rep: Positive = ControlParams.k_damp_rep
-    k_damp_obs: Positive = ControlParams.k_damp_obs
-    k_rotation: NonNegative = ControlParams.k_rotation
-    obstacle_range: Positive = ControlParams.obstacle_range
+    k_target: Gain = ControlParams.k_target
+    k_orientation: Gain = ControlParams.k_orientation
+    k_rep1: Gain = ControlParams.k_rep1
+    k_rep2: Gain = ControlParams.k_rep2
+    k_obs1: Gain = ControlParams.k_obs1
+    k_obs2: Gain = ControlParams.k_obs2
+    k_node_hold: Gain = ControlParams.k_node_hold
+    k_node_advance: Gain = ControlParams.k_node_advance
+    k_node_free: Gain = ControlParams.k_node_free
+    k_damp_node: Gain = ControlParams.k_damp_node
+    k_damp_target: Gain = ControlParams.k_damp_target
+    k_damp_rep: Gain = ControlParams.k_damp_rep
+    k_damp_obs: Gain = ControlParams.k_damp_obs
+    k_rotation: Annotated[float, Field(ge=0, le=MAX_GAIN)] = ControlParams.k_rotation
+    obstacle_range: Length = ControlParams.obstacle_range
     repulsion_damping: RepulsionDamping = ControlParams.repulsion_damping
 
 
 class Limits(_Model):
     """Horizontal speed and acceleration limits of the vehicles."""
 
-    max_speed: Positive = ControlParams.max_speed
-    max_accel: Positive = ControlParams.max_accel
+    max_speed: Annotated[float, Field(gt=0, le=MAX_SPEED)] = ControlParams.max_speed
+    max_accel: Annotated[float, Field(gt=0, le=MAX_ACCEL)] = ControlParams.max_accel
 
 
 class Leader(_Model):
     """Trap detector of Remark 2: too little progress toward the target for too long."""
 
-    trap_window: Positive = ControlParams.trap_window
-    trap_progress: Positive = ControlParams.trap_progress
-    trap_min_factor: Positive = ControlParams.trap_min_factor
+    trap_window: Annotated[float, Field(gt=0, le=3600.0)] = ControlParams.trap_window
+    trap_progress: Length = ControlParams.trap_progress
+    trap_min_factor: Annotated[float, Field(gt=0, le=100.0)] = ControlParams.trap_min_factor
 
 
 class Geofence(_Model):
     """Horizontal polygon (mission frame) and altitude band the setpoints never leave."""
 
-    polygon: Annotated[tuple[Point, ...], Field(min_length=3)] | None = None
-    min_alt: NonNegative = 0.0
-    max_alt: Positive = 120.0
+    polygon: Annotated[tuple[Point, ...], Field(min_length=3, max_length=10_000)] | None = None
+    min_alt: Annotated[float, Field(ge=0, le=MAX_ALTITUDE)] = 0.0
+    max_alt: Annotated[float, Field(gt=0, le=MAX_ALTITUDE)] = 120.0
+
+    @field_validator("polygon")
+    @classmethod
+    def _has_area(cls, polygon: tuple[Point, ...] | None) -> tuple[Point, ...] | None:
+        if polygon is not None and abs(_signed_area(np.array(polygon))) < 1e-9:
+            raise ValueError("the polygon encloses no area (its points are on one line)")
+        return polygon
 
 
 class FlightSettings(_Model):
@@ -276,21 +348,24 @@ class FlightSettings(_Model):
     MPC_XY_VEL_MAX and MPC_ACC_HOR_MAX so the vehicles can follow ``limits``.
     """
 
-    altitude: Positive = 10.0
-    layer_step: NonNegative = 0.0
+    altitude: Annotated[float, Field(gt=0, le=MAX_ALTITUDE)] = 10.0
+    layer_step: Annotated[float, Field(ge=0, le=100.0)] = 0.0
     control_rate: Annotated[float, Field(ge=2, le=100)] = 20.0
-    hold_time: NonNegative = 5.0
-    formation_timeout: NonNegative = 120.0
+    hold_time: Annotated[float, Field(ge=0, le=3600.0)] = 5.0
+    formation_timeout: Annotated[float, Field(ge=0, le=3600.0)] = 120.0
     end_action: Literal["land", "rtl"] = "land"
     abort_action: Literal["hold", "land"] = "land"
-    link_timeout: Positive = 1.5
-    min_vehicles: Annotated[int, Field(ge=1)] = 2
-    min_separation: Positive | None = None
-    max_climb: Positive = 3.0
-    connect_timeout: Positive = 30.0
-    timeout: Positive = 600.0
-    telemetry_rates: dict[str, NonNegative] = {}
-    px4_params: dict[Annotated[str, Field(pattern=r"^[A-Z0-9_]{1,16}$")], float] = {}
+    link_timeout: Annotated[float, Field(gt=0, le=60.0)] = 1.5
+    min_vehicles: Annotated[int, Field(ge=1, le=MAX_VEHICLES)] = 2
+    min_separation: Length | None = None
+    max_climb: Annotated[float, Field(gt=0, le=20.0)] = 3.0
+    connect_timeout: Annotated[float, Field(gt=0, le=600.0)] = 30.0
+    timeout: Duration = 600.0
+    telemetry_rates: dict[str, Annotated[float, Field(ge=0, le=MAX_RATE)]] = {}
+    px4_params: dict[
+        Annotated[str, Field(pattern=r"^[A-Z0-9_]{1,16}$")],
+        Annotated[float, Field(ge=-FLOAT32_MAX, le=FLOAT32_MAX)],
+    ] = {}
     geofence: Geofence = Geofence()
 
     @field_validator("telemetry_rates")
@@ -308,7 +383,7 @@ class Telemetry(_Model):
     """Where the swarm's state goes besides the flight log (``--mqtt`` overrides it)."""
 
     mqtt: str | None = None  # mqtt[s]://[user:pass@]host[:port][/prefix]
-    mqtt_rate: Positive = 5.0  # Hz of each vehicle's state topic
+    mqtt_rate: Annotated[float, Field(gt=0, le=100.0)] = 5.0  # Hz of each vehicle's state topic
 
     @field_validator("mqtt")
     @classmethod
@@ -326,27 +401,27 @@ class Telemetry(_Model):
 class Simulation(_Model):
     """Fast-simulator settings."""
 
-    duration: Positive = 300.0
-    dt: Annotated[float, Field(gt=0, le=0.5)] = 0.02
-    output_interval: Positive = 0.1
-    lag: NonNegative = 0.0
+    duration: Duration = 300.0
+    dt: Annotated[float, Field(ge=0.001, le=0.5)] = 0.02
+    output_interval: Annotated[float, Field(gt=0, le=3600.0)] = 0.1
+    lag: Annotated[float, Field(ge=0, le=10.0)] = 0.0
 
 
 class Mission(_Model):
     """A whole mission file."""
 
-    name: Annotated[str, Field(min_length=1)]
+    name: Annotated[str, Field(min_length=1, max_length=200)]
     description: str = ""
     home: Home = Home()
     vehicles: Vehicles
     formation: Formation
     target: Target
-    obstacles: tuple[ObstacleSpec, ...] = ()
+    obstacles: Annotated[tuple[ObstacleSpec, ...], Field(max_length=10_000)] = ()
     gains: Gains = Gains()
     limits: Limits = Limits()
     leader: Leader = Leader()
     flight: FlightSettings = FlightSettings()
-    safety_radius: Positive = 1.0
+    safety_radius: Annotated[float, Field(gt=0, le=1000.0)] = 1.0
     simulation: Simulation = Simulation()
     telemetry: Telemetry = Telemetry()
 
@@ -370,6 +445,12 @@ class Mission(_Model):
             )
         if self.flight.geofence.min_alt >= self.flight.geofence.max_alt:
             raise ValueError("flight.geofence: min_alt must be below max_alt")
+        sep = self.flight.min_separation
+        if sep is not None and sep < self.safety_radius:
+            raise ValueError(
+                f"flight.min_separation: {sep:g} is below safety_radius "
+                f"{self.safety_radius:g}: the envelope would let vehicles collide"
+            )
         return self
 
     # -- derived values -------------------------------------------------------------
@@ -464,9 +545,13 @@ def sample_starts(x: Point, y: Point, count: int, min_spacing: float, seed: int)
 
 
 def _loc(loc: tuple[int | str, ...]) -> str:
-    """Pydantic's error location as a dotted field path (``obstacles.1.circle.radius``)."""
-    parts = [str(part) for part in loc if part not in ("function-after",)]
-    return ".".join(parts) if parts else "(top level)"
+    """Pydantic's error location as a field path (``obstacles[1].circle.radius``)."""
+    out = ""
+    for part in loc:
+        if part in ("function-after", "[key]"):
+            continue
+        out += f"[{part}]" if isinstance(part, int) else f".{part}" if out else str(part)
+    return out or "(top level)"
 
 
 def _problems(path: Path, exc: ValidationError) -> list[str]:
@@ -500,7 +585,81 @@ def _start_problems(path: Path, mission: Mission) -> list[str]:
             f"{path}: vehicles.list: vehicles {ids[i]} and {ids[j]} start {dist[i, j]:.2f} m "
             f"apart, closer than safety_radius {mission.safety_radius:g}"
         )
+    return out + _geometry_problems(path, mission, starts)
+
+
+MAX_LINES_PER_PROBLEM = 10  # vehicles named for one kind of problem, then "and N more"
+
+
+def _geometry_problems(path: Path, mission: Mission, starts: FloatArray) -> list[str]:
+    """What no flight can do: start in (or at) an obstacle, aim at a target inside one,
+    start or aim outside the geofence, fly outside its altitude band."""
+    ids, r = mission.vehicle_ids(), mission.safety_radius
+    target = np.array([mission.target.position], dtype=np.float64)
+    out: list[str] = []
+
+    def starts_at(bad: np.ndarray, what: str) -> None:
+        rows = np.flatnonzero(bad)
+        for k in rows[:MAX_LINES_PER_PROBLEM]:
+            field = (
+                f"vehicles.list[{k}].start" if mission.vehicles.list else "vehicles.start_region"
+            )
+            out.append(f"{path}: {field}: vehicle {ids[k]} starts {what}")
+        if rows.size > MAX_LINES_PER_PROBLEM:
+            out.append(f"{path}: vehicles: and {rows.size - MAX_LINES_PER_PROBLEM} more {what}")
+
+    for o, obstacle in enumerate(mission.obstacles):
+        near = f"within safety_radius {r:g} of obstacles[{o}]"
+        starts_at(_clearance(obstacle, starts) < r, near)
+        if _clearance(obstacle, target)[0] < r:
+            out.append(f"{path}: target.position: is {near}: the leader can never reach it")
+    fence = mission.flight.geofence
+    if fence.polygon is not None:
+        polygon = np.array(fence.polygon, dtype=np.float64)
+        starts_at(~_inside(starts, polygon), "outside flight.geofence.polygon")
+        if not _inside(target, polygon)[0]:
+            out.append(f"{path}: target.position: is outside flight.geofence.polygon")
+    alts = mission.altitudes()
+    if alts.min() < fence.min_alt or alts.max() > fence.max_alt:
+        out.append(
+            f"{path}: flight.altitude: the vehicles fly at {alts.min():g}..{alts.max():g} m "
+            f"(altitude + layer_step per vehicle), outside flight.geofence's band "
+            f"{fence.min_alt:g}..{fence.max_alt:g} m"
+        )
     return out
+
+
+def _clearance(obstacle: ObstacleSpec, points: FloatArray) -> FloatArray:
+    """Distance from each point to the obstacle (negative inside a circle)."""
+    if obstacle.circle is not None:
+        c = np.array(obstacle.circle.center)
+        return np.hypot(*(points - c).T) - obstacle.circle.radius
+    assert obstacle.polyline is not None
+    v = np.array(obstacle.polyline.points, dtype=np.float64)
+    a, b = v[:-1], v[1:]  # segments, each of non-zero length (validated)
+    ab = b - a
+    ap = points[:, None, :] - a[None, :, :]
+    s = np.clip((ap * ab).sum(-1) / (ab * ab).sum(-1), 0.0, 1.0)
+    closest = a[None] + s[..., None] * ab[None]
+    dist: FloatArray = np.hypot(*(points[:, None, :] - closest).transpose(2, 0, 1)).min(axis=1)
+    return dist
+
+
+def _inside(points: FloatArray, polygon: FloatArray) -> np.ndarray:
+    """Even-odd rule: which points lie inside the polygon."""
+    x, y = points[:, 0:1], points[:, 1:2]
+    x0, y0 = polygon[:, 0], polygon[:, 1]
+    x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
+    crosses = (y0 > y) != (y1 > y)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x_cross = x0 + (y - y0) * (x1 - x0) / (y1 - y0)
+    return np.asarray(((crosses & (x < x_cross)).sum(axis=1) % 2) == 1)
+
+
+def _signed_area(polygon: FloatArray) -> float:
+    """Shoelace formula: positive counter-clockwise."""
+    x, y = polygon[:, 0], polygon[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
 
 
 def load_mission(path: str | Path) -> Mission:

@@ -68,7 +68,7 @@ def test_angles_need_units() -> None:
     ("path", "value", "field", "words"),
     [
         ("formation.angle", 90, "formation.angle", "needs a unit"),
-        ("formation.spacing", -1, "formation.spacing", "greater than 0"),
+        ("formation.spacing", -1, "formation.spacing", "greater than or equal to 0.5"),
         ("formation.shape", "circle", "formation.shape", "row"),
         ("gains.k_rep1", -3, "gains.k_rep1", "greater than 0"),
         ("gains.k_target", "fast", "gains.k_target", "number"),
@@ -160,7 +160,7 @@ def test_duplicate_ids_and_bad_links(tmp_path: Path) -> None:
         ]
     }
     lines = problems(tmp_path, data)
-    assert any("vehicles.list.1.link" in s and "unknown scheme" in s for s in lines)
+    assert any("vehicles.list[1].link" in s and "unknown scheme" in s for s in lines)
     data["vehicles"]["list"][1]["link"] = "udpin://0.0.0.0:14541"
     (line,) = problems(tmp_path, data)
     assert "duplicate vehicle id(s) [3]" in line
@@ -224,6 +224,6 @@ def test_large_swarms_reuse_system_ids(tmp_path: Path) -> None:
     listed["vehicles"] = {"list": [{"id": 300, "start": [0, 0]}]}
     listed["flight"] = {"min_vehicles": 1}
     (line,) = problems(tmp_path, listed)
-    assert "vehicles.list.0" in line and "give system_id" in line
+    assert "vehicles.list[0]" in line and "give system_id" in line
     listed["vehicles"]["list"][0]["system_id"] = 45
     assert load_mission(write(tmp_path, listed)).system_ids() == [45]

@@ -9,26 +9,34 @@ no offboard signal" rather than hang. The order is PX4's: stream setpoints first
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Callable
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.mavlink import commands as cmd
-from swarm_ctl.mavlink import param_protocol
+from swarm_ctl.mavlink import param_protocol, px4_modes
 from swarm_ctl.mavlink.swarm import Swarm
 
 POLL = 0.05  # vehicle seconds between looks at the telemetry
 FOREIGN_WAIT = 3.0  # vehicle seconds of hearing only another system id before giving up
 PREARM_WAIT = 3.0  # vehicle seconds to wait for SYS_STATUS's pre-arm bit before trying
+#: vehicle seconds to wait for a HEARTBEAT (PX4 sends 1 Hz) newer than an unanswered
+#: command, the only source of the armed state and the mode
+STATE_WAIT = 2.5
+OFFBOARD = px4_modes.custom_mode("OFFBOARD")
+#: where bring-up tells what it did about a command it could not confirm
+Note = Callable[[str], None]
 
 
 class BringUpError(Exception):
     """A vehicle that cannot join the flight; the message says why."""
 
-    def __init__(self, vehicle_id: int, reason: str) -> None:
+    def __init__(self, vehicle_id: int, reason: str, armed: bool = False) -> None:
         super().__init__(f"vehicle {vehicle_id}: {reason}")
         self.vehicle_id = vehicle_id
         self.reason = reason
+        self.armed = armed  # it may still be armed: we could not see it disarm
 
 
 async def _until(swarm: Swarm, condition: object, timeout: float) -> bool:
@@ -181,31 +189,95 @@ async def healthy(swarm: Swarm, i: int, timeout: float) -> None:
     await _until(swarm, lambda: bool(fleet.prearm_ok[i]), PREARM_WAIT)
 
 
-async def offboard_and_arm(swarm: Swarm, i: int) -> None:
-    """Stream zero-velocity setpoints, switch to OFFBOARD, arm; raise on refusal."""
+async def offboard_and_arm(swarm: Swarm, i: int, note: Note | None = None) -> None:
+    """Stream zero-velocity setpoints, switch to OFFBOARD, arm; raise on refusal.
+
+    Never leaves a half-done command behind: a mode change or an ARM whose COMMAND_ACK
+    never came is judged by the vehicle's next HEARTBEAT. Done as asked, the vehicle
+    goes on (``note`` says so); armed but not usable, it is disarmed again; and a
+    vehicle whose state cannot be read after an ARM is sent a DISARM to be sure. The
+    raised :class:`BringUpError` says (``armed``) if it may still be armed.
+    """
     fleet, vehicle_id = swarm.fleet, swarm.vehicle_ids[i]
+    tell = note or (lambda _message: None)
     row = np.zeros(swarm.fleet.n, bool)
     row[i] = True
     swarm.start_streaming(row)
     sent = swarm.setpoints_sent
     # two setpoint periods of proof of life before the switch (PX4 needs one)
     await _until(swarm, lambda: swarm.setpoints_sent >= sent + 2, 2.0)
-    conn = swarm.conns[i]
     try:
-        await cmd.command_long(
-            conn,
-            fleet,
-            swarm.acks,
-            swarm.clock,
-            mavlink2.MAV_CMD_DO_SET_MODE,
-            cmd.set_mode_params("OFFBOARD"),
+        await _confirmed(
+            swarm, i, mavlink2.MAV_CMD_DO_SET_MODE, cmd.set_mode_params("OFFBOARD"), tell
         )
-        await cmd.command_long(
-            conn, fleet, swarm.acks, swarm.clock, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,)
-        )
+        await _confirmed(swarm, i, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), tell)
     except cmd.CommandError as exc:
         swarm.stop_streaming(row)
-        raise BringUpError(vehicle_id, exc.detail) from None
+        armed = exc.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM and exc.result == NO_ANSWER
+        still = armed and not await undo_arm(swarm, i, tell, "its ARM was not acknowledged")
+        raise BringUpError(vehicle_id, exc.detail, armed=still) from None
     if not await _until(swarm, lambda: bool(fleet.armed[i]), 3.0):
         swarm.stop_streaming(row)
-        raise BringUpError(vehicle_id, "arming was accepted but the vehicle does not report armed")
+        still = not await undo_arm(swarm, i, tell, "it accepted arming but never reported armed")
+        reason = "arming was accepted but the vehicle does not report armed"
+        raise BringUpError(vehicle_id, reason, armed=still)
+
+
+NO_ANSWER = "no answer"  # CommandError.result when no COMMAND_ACK came
+
+
+def _usable(swarm: Swarm, i: int, command: int) -> bool:
+    """Whether the state shows ``command`` of :func:`offboard_and_arm` done as asked."""
+    fleet = swarm.fleet
+    if command == mavlink2.MAV_CMD_DO_SET_MODE:
+        return bool(fleet.custom_mode[i] == OFFBOARD)
+    return bool(fleet.armed[i] and fleet.custom_mode[i] == OFFBOARD)
+
+
+async def _fresh_state(swarm: Swarm, i: int) -> bool:
+    """Until a HEARTBEAT newer than now arrives (True), or STATE_WAIT passes (False)."""
+    since = swarm.clock.now()
+    return await _until(swarm, lambda: bool(swarm.fleet.heartbeat_at[i] > since), STATE_WAIT)
+
+
+async def _confirmed(
+    swarm: Swarm, i: int, command: int, params: tuple[float, ...], note: Note
+) -> None:
+    """``command`` acknowledged, or, when no ACK came, seen done in the vehicle's state."""
+    try:
+        await cmd.command_long(
+            swarm.conns[i], swarm.fleet, swarm.acks, swarm.clock, command, params
+        )
+    except cmd.CommandError as exc:
+        if exc.result != NO_ANSWER or not await _fresh_state(swarm, i):
+            raise
+        if not _usable(swarm, i, command):
+            raise
+        what = cmd.NAMES.get(command, f"command {command}")
+        note(
+            f"vehicle {swarm.vehicle_ids[i]}: {what} not acknowledged, but it reports "
+            f"{swarm.fleet.mode(i)}{', armed' if swarm.fleet.armed[i] else ''}: going on"
+        )
+
+
+async def undo_arm(swarm: Swarm, i: int, note: Note, why: str) -> bool:
+    """Disarm vehicle ``i``, still on the ground, that will not fly (``why``); True once a
+    fresh HEARTBEAT shows it disarmed. Never forced: PX4 refuses to disarm in the air."""
+    fleet, vehicle_id = swarm.fleet, swarm.vehicle_ids[i]
+    if await _fresh_state(swarm, i) and not fleet.armed[i]:
+        return True  # nothing was done: nothing to undo
+    for _ in range(2):
+        with contextlib.suppress(cmd.CommandError):  # its ACK may be lost as well
+            await cmd.command_long(
+                swarm.conns[i],
+                fleet,
+                swarm.acks,
+                swarm.clock,
+                mavlink2.MAV_CMD_COMPONENT_ARM_DISARM,
+                (0.0,),
+            )
+        if await _fresh_state(swarm, i) and not fleet.armed[i]:
+            note(f"vehicle {vehicle_id}: disarmed again on the ground: {why}")
+            return True
+    note(f"vehicle {vehicle_id}: may still be armed on the ground ({why}); disarm it by hand")
+    return False

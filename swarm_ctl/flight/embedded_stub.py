@@ -4,6 +4,10 @@
 (the stub reads only ``home``, ``vehicles``, ``obstacles`` and ``safety_radius``),
 starts ``python -m sitl_stub`` with it, waits for the stub's "up" line on stdout and
 stops it with SIGTERM at the end, so the stub writes its ground-truth report.
+
+The stub never outlives us: it runs with ``--parent-watch`` and its stdin is a pipe we
+hold, so even a SIGKILLed controller takes it down (and it still writes its report).
+A stub that dies while the vehicles fly is told to :meth:`EmbeddedStub.watch`'s caller.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ import contextlib
 import json
 import signal
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -74,6 +79,8 @@ class EmbeddedStub:
         self.report_path = workdir / "stub_report.json"
         self.proc: asyncio.subprocess.Process | None = None
         self.ready_line = ""
+        self._stopping = False
+        self._watcher: asyncio.Task[None] | None = None
 
     def command(self) -> list[str]:
         path = self.workdir / "stub_mission.yaml"
@@ -97,6 +104,7 @@ class EmbeddedStub:
             # 10 ms of *vehicle* time so its physics and rates do not depend on speed
             "--tick",
             f"{max(0.0005, 0.01 / max(o.speed, 1.0)):.6f}",
+            "--parent-watch",
             *o.extra_args,
         ]
 
@@ -104,10 +112,12 @@ class EmbeddedStub:
         self.workdir.mkdir(parents=True, exist_ok=True)
         self.proc = await asyncio.create_subprocess_exec(
             *self.command(),
+            stdin=asyncio.subprocess.PIPE,  # held open: its EOF tells the stub we died
             stdout=asyncio.subprocess.PIPE,
             stderr=open(self.workdir / "stub_stderr.log", "wb"),  # noqa: SIM115
             start_new_session=True,  # our Ctrl-C is ours to handle; we stop it after landing
         )
+        (self.workdir / "stub.pid").write_text(f"{self.proc.pid}\n")
         assert self.proc.stdout is not None
         try:
             line = await asyncio.wait_for(self.proc.stdout.readline(), READY_TIMEOUT)
@@ -116,17 +126,38 @@ class EmbeddedStub:
             raise StubError(f"sitl stub did not come up within {READY_TIMEOUT:g} s") from None
         if not line:
             await self.stop()
-            err = (self.workdir / "stub_stderr.log").read_text(errors="replace").strip()
-            last = err.splitlines()[-1] if err else "no output"
-            raise StubError(f"sitl stub exited at start: {last}")
+            raise StubError(f"sitl stub exited at start: {self.last_error()}")
         self.ready_line = line.decode(errors="replace").strip()
         return self
+
+    def last_error(self) -> str:
+        """The last line the stub wrote to its stderr, or "no output"."""
+        try:
+            err = (self.workdir / "stub_stderr.log").read_text(errors="replace").strip()
+        except OSError:
+            return "no output"
+        return err.splitlines()[-1] if err else "no output"
+
+    def watch(self, on_death: Callable[[str], None]) -> None:
+        """Call ``on_death(reason)`` if the stub exits before :meth:`stop` asks it to."""
+        proc = self.proc
+        assert proc is not None, "watch a started stub"
+
+        async def wait() -> None:
+            code = await proc.wait()
+            if not self._stopping:
+                on_death(f"sitl stub died mid-flight (exit {code}): {self.last_error()}")
+
+        self._watcher = asyncio.create_task(wait(), name="stub-watch")
 
     async def __aexit__(self, *exc: object) -> None:
         await self.stop()
 
     async def stop(self) -> None:
         """SIGTERM, then wait (the stub writes its report); SIGKILL if it hangs."""
+        self._stopping = True
+        if self._watcher is not None:
+            self._watcher.cancel()
         proc = self.proc
         if proc is None or proc.returncode is not None:
             return

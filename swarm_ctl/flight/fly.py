@@ -3,7 +3,9 @@
 This is the composition root: it picks the links (the mission's, or the bundled stub's
 on loopback), builds the clock, the :class:`~swarm_ctl.mavlink.swarm.Swarm`, the flight log and
 the live view, installs the Ctrl-C/SIGTERM handlers that turn a signal into an orderly
-abort, runs :class:`~swarm_ctl.flight.sequence.Flight`, and finally writes metrics and plots.
+abort, runs :class:`~swarm_ctl.flight.sequence.Flight`, and finally writes metrics and plots
+and the verdict (:mod:`swarm_ctl.flight.outcome`). Before it starts a simulator it makes
+sure nothing already talks on the simulator's ports (:mod:`swarm_ctl.flight.port_probe`).
 """
 
 from __future__ import annotations
@@ -22,6 +24,8 @@ from swarm_ctl.control import Controller
 from swarm_ctl.flight.embedded_stub import EmbeddedStub, StubOptions
 from swarm_ctl.flight.journal import FlightResult
 from swarm_ctl.flight.operator import OperatorChannel
+from swarm_ctl.flight.outcome import Outcome, judge
+from swarm_ctl.flight.port_probe import ensure_quiet
 from swarm_ctl.flight.px4_sitl import Px4Error, Px4Sitl, find_bundle, px4_links
 from swarm_ctl.flight.relay import EventRelay
 from swarm_ctl.flight.sequence import Flight
@@ -61,12 +65,13 @@ class FlyOptions:
 
 @dataclass
 class FlyOutcome:
-    """What ``fly`` reports back: the flight result, metrics and stub ground truth."""
+    """What ``fly`` reports back: the flight result, metrics, stub ground truth, verdict."""
 
     result: FlightResult
     metrics: dict[str, Any]
     stub_report: dict[str, Any] | None
     log_dir: Path
+    verdict: Outcome
 
 
 def _links(mission: Mission, base_port: int) -> list[Link]:
@@ -79,14 +84,15 @@ def _links(mission: Mission, base_port: int) -> list[Link]:
 @contextlib.asynccontextmanager
 async def _vehicles(
     mission: Mission, opts: FlyOptions, px4: Px4Sitl | None
-) -> AsyncIterator[tuple[list[Link], VehicleClock, EmbeddedStub | None]]:
-    """Real links at wall speed, PX4 SITL in real time, or the stub at ``sitl_speed``."""
+) -> AsyncIterator[tuple[list[Link], VehicleClock, EmbeddedStub | Px4Sitl | None]]:
+    """Real links at wall speed, PX4 SITL in real time, or the stub at ``sitl_speed``;
+    the third is the simulator we started, if any."""
     if mission.links()[0] is not None:
         yield _links(mission, opts.base_port), VehicleClock(1.0), None
         return
     if px4 is not None:
         async with px4:
-            yield px4_links(mission), VehicleClock(1.0), None
+            yield px4_links(mission), VehicleClock(1.0), px4
         return
     stub = EmbeddedStub(
         mission,
@@ -120,14 +126,20 @@ async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutc
     px4 = _px4(mission, opts)
     # Load (on a machine's first run: compile, ~15 s) the control kernels before any
     # link or stub exists: done later, the compile would hold the interpreter while
-    # the vehicles' telemetry piles up unread (see Controller.warm_up).
-    await asyncio.to_thread(Controller(mission.control_params).warm_up)
+    # the vehicles' telemetry piles up unread (see Controller.warm_up). Meanwhile, a
+    # simulator we are about to start must find its ports quiet (PortsInUse).
+    probe = ensure_quiet(px4_links(mission) if px4 else _links(mission, opts.base_port))
+    await asyncio.gather(
+        asyncio.to_thread(Controller(mission.control_params).warm_up),
+        probe if mission.links()[0] is None else asyncio.sleep(0),
+    )
     viewers: list[Viewer] = [TerminalView()] if opts.live else []
     viewers += opts.viewers
     stub: EmbeddedStub | None = None
     async with running(viewers):
         with stop_on_signals(stop), _frozen_heap(), FlightLog(opts.log_dir, mission_path) as log:
-            async with _vehicles(mission, opts, px4) as (links, clock, stub):
+            async with _vehicles(mission, opts, px4) as (links, clock, sim):
+                stub = sim if isinstance(sim, EmbeddedStub) else None
                 home = (mission.home.lat, mission.home.lon, mission.home.alt)
                 swarm = Swarm(
                     ids,
@@ -141,6 +153,8 @@ async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutc
                 await swarm.open()
                 try:
                     flight = Flight(mission, swarm, log, viewers, stop)
+                    if sim is not None:
+                        sim.watch(flight.simulator_died)
                     if opts.operator is not None:
                         opts.operator.target = flight
                     if opts.relay is not None:
@@ -151,8 +165,10 @@ async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutc
                         opts.relay.bind(None)
                     await swarm.close()
             report = stub.report() if stub else None
-            metrics = _finish_log(log, mission, result, report, viewers)
-    return FlyOutcome(result, metrics, report, opts.log_dir)
+            verdict = judge(result, report, dict(zip(mission.system_ids(), ids, strict=True)))
+            flight.journal.write("outcome", result.t_end, **verdict.as_dict())  # log, viewers
+            metrics = _finish_log(log, mission, result, report, viewers, verdict)
+    return FlyOutcome(result, metrics, report, opts.log_dir, verdict)
 
 
 @contextlib.contextmanager
@@ -178,17 +194,24 @@ def _finish_log(
     mission: Mission,
     result: FlightResult,
     report: dict[str, Any] | None,
-    viewers: Sequence[Viewer] = (),
+    viewers: Sequence[Viewer],
+    verdict: Outcome,
 ) -> dict[str, Any]:
-    """metrics.json and plots from the recorded trajectory, as ``simulate`` writes them."""
+    """metrics.json and plots from the recorded trajectory, as ``simulate`` writes them;
+    the formation figures count only the vehicles still in the formation."""
     log.flush()
     metrics: dict[str, Any] = {
         "mission": mission.name,
-        "ok": result.ok,
+        "ok": verdict.ok,
+        "outcome": verdict.as_dict(),
+        "completed": result.ok,
         "phase": str(result.phase),
         "reason": result.reason,
         "arrived": result.arrived,
+        "formed": result.formed,
         "drops": [{"vehicle": d.vehicle_id, "t": d.t, "reason": d.reason} for d in result.drops],
+        "end_states": {str(v): state for v, state in result.end_states.items()},
+        "separation_breaches": result.separation_breaches,
         "late_ticks": result.late_ticks,
         "worst_tick_lag": result.worst_tick_lag,
         "formation_error_active": result.final_formation_error,
@@ -203,7 +226,10 @@ def _finish_log(
     if path.exists():
         params = mission.control_params
         traj = read_trajectory(path)
-        metrics.update(compute_metrics(traj, params, mission.safety_radius, result.core_events))
+        dropped = {d.vehicle_id: d.t for d in result.drops}  # the trajectory's clock
+        metrics.update(
+            compute_metrics(traj, params, mission.safety_radius, result.core_events, dropped)
+        )
         plot_trajectories(
             traj,
             params,

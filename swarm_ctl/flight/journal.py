@@ -34,13 +34,28 @@ class Phase(StrEnum):
 
 @dataclass
 class FlightResult:
-    """How the flight ended."""
+    """What the flight recorded of how it ended; :mod:`swarm_ctl.flight.outcome` judges it.
+
+    ``ok`` says the sequence ran to its end (phase ``done``), not that the flight
+    succeeded: a completed flight may still have lost a vehicle or never formed.
+    """
 
     ok: bool
     phase: Phase
     reason: str = ""
     arrived: bool = False
     formation_reached_at: float | None = None
+    #: the core held the formation at the target (in the hold before landing)
+    formed: bool = False
+    #: mission ids of the vehicles that took off (the trajectory's), in row order
+    took_off: list[int] = field(default_factory=list)
+    #: every vehicle we armed, at the end: "landed" (heard, disarmed), "armed" (heard,
+    #: still armed) or "silent" (not heard for the link timeout: its state is unknown)
+    end_states: dict[int, str] = field(default_factory=dict)
+    #: pairs that came closer than the safety radius, from the controller's telemetry
+    separation_breaches: list[dict[str, Any]] = field(default_factory=list)
+    #: why the simulator (stub or PX4 SITL) died mid-flight, "" if it did not
+    simulator_died: str = ""
     drops: list[supervisor.Drop] = field(default_factory=list)
     leader_changes: list[dict[str, Any]] = field(default_factory=list)
     core_events: list[Event] = field(default_factory=list)  # as the control core gave them

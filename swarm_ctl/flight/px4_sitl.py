@@ -16,6 +16,7 @@ import os
 import signal
 import tarfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from swarm_ctl.mavlink.geo import MapProjection
@@ -89,6 +90,8 @@ class Px4Sitl:
         self.bundle = bundle
         self.workdir = log_dir / "px4"
         self.procs: list[asyncio.subprocess.Process] = []
+        self._stopping = False
+        self._watcher: asyncio.Task[None] | None = None
 
     def instance_dir(self, index: int) -> Path:
         return self.workdir / f"instance_{index}"
@@ -168,8 +171,31 @@ class Px4Sitl:
     async def __aexit__(self, *exc: object) -> None:
         await self.stop()
 
+    def watch(self, on_death: Callable[[str], None]) -> None:
+        """Call ``on_death(reason)`` if an instance exits before :meth:`stop` asks it to."""
+        procs = list(self.procs)
+
+        async def wait() -> None:
+            waits = {asyncio.ensure_future(p.wait()): i for i, p in enumerate(procs)}
+            try:
+                done, _ = await asyncio.wait(waits, return_when=asyncio.FIRST_COMPLETED)
+            finally:
+                for w in waits:
+                    w.cancel()
+            if not self._stopping:
+                i = waits[next(iter(done))]
+                on_death(
+                    f"PX4 instance {i} died mid-flight (exit {procs[i].returncode}): "
+                    f"{self._last_line(i)}"
+                )
+
+        self._watcher = asyncio.create_task(wait(), name="px4-watch")
+
     async def stop(self) -> None:
         """SIGTERM every instance (PX4 closes its ULog), SIGKILL what outlives the grace."""
+        self._stopping = True
+        if self._watcher is not None:
+            self._watcher.cancel()
         alive = [p for p in self.procs if p.returncode is None]  # their groups still exist
         for proc in alive:
             _signal_group(proc, signal.SIGTERM)

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from swarm_ctl.clock import Ticker
-from swarm_ctl.flight import actions, bringup
+from swarm_ctl.flight import actions, bringup, outcome
 from swarm_ctl.flight.journal import FlightLogLike, FlightResult, Journal, Phase
 from swarm_ctl.flight.operator import OPERATOR_ACTIONS
 from swarm_ctl.flight.tick import FormationTick, TickResult, altitude_rate, climbed, position_hold
@@ -81,6 +81,8 @@ class Flight:
         self.logged = np.zeros(n, bool)  # took off: the trajectory's vehicles
         self.active = np.zeros(n, bool)  # in the formation
         self.flying = np.zeros(n, bool)  # armed by us and not yet handed off
+        self.armed_by_us = np.zeros(n, bool)  # ever: whose end state the outcome judges
+        self.separation = outcome.SeparationRecord(swarm.vehicle_ids, mission.safety_radius)
         self.v_cmd = np.zeros((n, 2))  # the setpoints sent last
         self.vz_cmd = np.zeros(n)
         self.hold_xy = np.zeros((n, 2))
@@ -91,6 +93,7 @@ class Flight:
         self._last_states = -math.inf
         self._side_tasks: set[asyncio.Task[None]] = set()  # commands to dropped vehicles
         self._operator: str | None = None  # an operator's command, acted on next tick
+        self._failure: str | None = None  # something outside failed (the simulator died)
 
     # -- the sequence ---------------------------------------------------------------------
 
@@ -121,19 +124,39 @@ class Flight:
                 await monitor
             self.result.phase = self.phase
             self.result.t_end = self.clock.now()
+            self._record_end()
             self._publish_snapshot()
             self.log.flush()
         return self.result
+
+    def _record_end(self) -> None:
+        """Who took off, and the state the telemetry leaves every vehicle we armed in."""
+        ids = self.swarm.vehicle_ids
+        self.result.took_off = [int(ids[i]) for i in np.flatnonzero(self.logged)]
+        heard = self.fleet.link_ok(self.clock.now(), self.settings.link_timeout)
+        self.result.end_states = outcome.end_states(ids, self.armed_by_us, self.fleet.armed, heard)
+        self.result.separation_breaches = self.separation.breaches
 
     def _set_phase(self, phase: Phase, **fields: object) -> None:
         self.phase = phase
         self.journal.phase(phase, **fields)
 
     def _check_stop(self) -> None:
+        if self._failure is not None:
+            raise Abort(self._failure)
         if self._operator is not None:
             raise Abort(f"operator: {self._operator} all", OPERATOR_ACTIONS[self._operator])
         if self.stop.is_set():
             raise Abort("stopped by operator (signal)")
+
+    def simulator_died(self, reason: str) -> None:
+        """The simulator flying the vehicles (stub or PX4 SITL) is gone: say so, and end
+        the flight at its next tick rather than wait for every vehicle to fall silent."""
+        if self._failure is None:
+            self._failure = reason
+            self.result.simulator_died = reason
+            self.journal.event("error", message=reason)
+            self.journal.message = reason
 
     def operator(self, action: str) -> str:
         """An operator's command to the whole swarm (hold, land, rtl or abort all): the
@@ -195,6 +218,11 @@ class Flight:
             self.journal.message = warning
         await bringup.healthy(self.swarm, i, self.settings.connect_timeout)
 
+    def _note(self, message: str) -> None:
+        """What bring-up did about a command it could not confirm, for the log."""
+        self.journal.event("info", message=message)
+        self.journal.message = message
+
     def _exclude(self, failures: dict[int, BaseException]) -> None:
         for i, exc in failures.items():
             self.journal.refusal(i, exc, left_on_ground=True)
@@ -213,8 +241,13 @@ class Flight:
         rows = [int(i) for i in np.flatnonzero(self.ready)]
 
         async def arm(i: int) -> None:
-            await bringup.offboard_and_arm(self.swarm, i)
-            self.flying[i] = True
+            try:
+                await bringup.offboard_and_arm(self.swarm, i, self._note)
+            except bringup.BringUpError as exc:
+                if exc.armed:  # it armed and could not be disarmed: ours to land
+                    self.armed_by_us[i] = True
+                raise
+            self.flying[i] = self.armed_by_us[i] = True
 
         failures = await actions.gather_rows(rows, arm)
         self._exclude(failures)
@@ -292,6 +325,8 @@ class Flight:
         assert tick.envelope is not None  # the flight always has one
         self._send(tick.envelope)
         self.last = tick
+        if self.phase is Phase.HOLD and self.tick.memory.formed:
+            self.result.formed = True  # held at the target
         self.result.final_formation_error = tick.law.formation_error
         for ev in tick.law.events:
             self.journal.core_event(ev)
@@ -305,12 +340,22 @@ class Flight:
         self.swarm.publish(self.v_cmd, self.vz_cmd, self.active)
         t = self.clock.now()
         self.journal.envelope(t, self.interventions.update(t, out))
+        if out.interventions:
+            heard = self.fleet.link_ok(t, self.settings.link_timeout)
+            self.separation.update(t, out.interventions, heard)
 
     def _log_states(self, t: float, pos: FloatArray, leader: int) -> None:
+        """One trajectory sample of every vehicle that took off; a silent one's position
+        is unknown (NaN), not its last report frozen in place."""
         rows = self.logged
         leader_vehicle_id = self.swarm.vehicle_ids[leader] if leader >= 0 else None
         vehicle_ids = [self.swarm.vehicle_ids[i] for i in np.flatnonzero(rows)]
-        self.log.states(t, vehicle_ids, pos[rows], self.fleet.vel[rows], leader_vehicle_id)
+        stale = ~self.fleet.link_ok(t, self.settings.link_timeout)[rows]
+        p, v = pos[rows], self.fleet.vel[rows]
+        if stale.any():
+            p, v = p.copy(), v.copy()
+            p[stale] = v[stale] = np.nan
+        self.log.states(t, vehicle_ids, p, v, leader_vehicle_id)
 
     def _check_arrival(self, t: float, pos: FloatArray, arrived_at: float | None) -> float | None:
         leader = self.last.law.leader if self.last is not None else -1

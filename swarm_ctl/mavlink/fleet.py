@@ -65,6 +65,7 @@ class FleetState:
     n: int = 0
     heard_system_id: IntArray = field(init=False)  # the expected id once it sent HEARTBEAT, else 0
     heard: FloatArray = field(init=False)  # local monotonic time of the last message
+    heartbeat_at: FloatArray = field(init=False)  # ... and of the autopilot's last HEARTBEAT
     boot_s: FloatArray = field(init=False)  # vehicle time (time_boot_ms) of the last stamp
     autopilot: IntArray = field(init=False)  # MAV_AUTOPILOT of the flight controller
     custom_mode: IntArray = field(init=False)
@@ -98,6 +99,7 @@ class FleetState:
         self.projection = MapProjection(self.home[0], self.home[1])
         self.heard_system_id = np.zeros(n, np.int64)
         self.heard = np.full(n, -math.inf)
+        self.heartbeat_at = np.full(n, -math.inf)
         self.boot_s = _nan(n)
         self.autopilot = np.full(n, -1, np.int64)
         self.custom_mode = np.zeros(n, np.int64)
@@ -155,6 +157,7 @@ class FleetState:
         if msg.type == mavlink2.MAV_TYPE_GCS:  # another ground station on the link
             return
         self.heard_system_id[i] = msg.get_srcSystem()
+        self.heartbeat_at[i] = now
         self.autopilot[i] = msg.autopilot
         self.custom_mode[i] = msg.custom_mode
         self.armed[i] = bool(msg.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)

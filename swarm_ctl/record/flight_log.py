@@ -45,6 +45,7 @@ EventKind = Literal[
     "error",
     "info",
     "formation",
+    "outcome",
 ]
 RESERVED_FIELDS = frozenset({"t", "wall", "kind"})
 

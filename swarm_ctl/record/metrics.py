@@ -9,7 +9,7 @@ the nodes the controller aimed at. The metrics and their definitions: ``docs/met
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -22,6 +22,7 @@ from swarm_ctl.control.plane import to_complex
 from swarm_ctl.record.trajectory import Trajectory
 
 FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 
 
 def alpha_series(traj: Trajectory, params: ControlParams) -> FloatArray:
@@ -33,11 +34,26 @@ def alpha_series(traj: Trajectory, params: ControlParams) -> FloatArray:
     return out
 
 
-def formation_error_series(traj: Trajectory, params: ControlParams) -> FloatArray:
-    """Largest node-to-nearest-vehicle distance per sample (inf without a leader)."""
+def in_formation(traj: Trajectory, dropped: Mapping[int, float] | None) -> BoolArray:
+    """(T, N): which vehicles count in the formation at each sample -- all, except a
+    dropped vehicle (mission id → the time it left) from the time it left on."""
+    mask = np.ones(traj.pos.shape[:2], dtype=bool)
+    for j, vehicle in enumerate(traj.ids.tolist()):
+        if dropped and vehicle in dropped:
+            mask[:, j] = traj.t < dropped[vehicle]
+    return mask
+
+
+def formation_error_series(
+    traj: Trajectory, params: ControlParams, members: BoolArray | None = None
+) -> FloatArray:
+    """Largest node-to-nearest-vehicle distance per sample (inf without a leader), the
+    formation being the ``members`` (T, N) of each sample (default: every vehicle)."""
     out = np.full(traj.t.size, np.inf)
     for k, lead in enumerate(traj.leader):
         known = np.isfinite(traj.pos[k]).all(axis=1)
+        if members is not None:
+            known &= members[k]
         if lead < 0 or not known[lead]:
             continue
         pts = traj.pos[k][known]
@@ -137,9 +153,14 @@ def compute_metrics(
     params: ControlParams,
     safety_radius: float,
     events: Sequence[object] | None = None,
+    dropped: Mapping[int, float] | None = None,
 ) -> dict[str, Any]:
-    """The metrics.json dictionary (plain JSON types) for one recorded run."""
-    err = formation_error_series(traj, params)
+    """The metrics.json dictionary (plain JSON types) for one recorded run.
+
+    ``dropped`` (mission id → time it left the formation) keeps the vehicles that left
+    out of the formation figures from then on; they still count for the distances."""
+    members = in_formation(traj, dropped)
+    err = formation_error_series(traj, params, members)
     alpha = alpha_series(traj, params)
     tol = FORMATION_TOLERANCE * params.spacing
     pairs = _pairs(traj, safety_radius)
@@ -151,6 +172,8 @@ def compute_metrics(
     final_err = float(err[-1])
     return {
         "vehicles": int(traj.ids.size),
+        "vehicles_in_formation": int(members[-1].sum()),
+        "dropped": sorted(int(v) for v in (dropped or {}) if v in traj.ids),
         "duration": round(float(traj.t[-1] - traj.t[0]), 3),
         "formation_tolerance": tol,
         "time_to_formation": _first_time(traj.t, err <= tol),

@@ -147,6 +147,7 @@
       case 'abort': return `abort: ${e.reason}${then(e.action)}`;
       case 'operator': return `operator: ${e.action} all${then(e.then)}` + (e.error ? ` (${e.error})` : '');
       case 'envelope': return envelopeText(e);
+      case 'outcome': return `outcome ${e.name} (exit ${e.code}): ${e.summary}`;
       default: return fieldsText(e, []);
     }
   }
