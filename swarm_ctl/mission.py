@@ -362,11 +362,20 @@ class FlightSettings(_Model):
     connect_timeout: Annotated[float, Field(gt=0, le=600.0)] = 30.0
     timeout: Duration = 600.0
     telemetry_rates: dict[str, Annotated[float, Field(ge=0, le=MAX_RATE)]] = {}
-    px4_params: dict[
-        Annotated[str, Field(pattern=r"^[A-Z0-9_]{1,16}$")],
-        Annotated[float, Field(ge=-FLOAT32_MAX, le=FLOAT32_MAX)],
-    ] = {}
+    px4_params: dict[Annotated[str, Field(pattern=r"^[A-Z0-9_]{1,16}$")], float] = {}
     geofence: Geofence = Geofence()
+
+    @field_validator("px4_params")
+    @classmethod
+    def _float32(cls, params: dict[str, float]) -> dict[str, float]:
+        """PX4's ranges are PX4's to check (PARAM_SET is verified); the wire's is ours."""
+        for name, value in params.items():
+            if abs(value) > FLOAT32_MAX:
+                raise ValueError(
+                    f"{name} = {value:g} does not fit a PX4 parameter (float32, "
+                    f"|value| <= {FLOAT32_MAX:.3g})"
+                )
+        return params
 
     @field_validator("telemetry_rates")
     @classmethod
@@ -662,11 +671,31 @@ def _signed_area(polygon: FloatArray) -> float:
     return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, except that a key given twice in one mapping is an error
+    (PyYAML keeps the last silently: a second ``formation:`` would replace the first)."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        first: dict[Any, yaml.Node] = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            if isinstance(key, str | int | float | bool) and key in first:
+                raise yaml.constructor.ConstructorError(
+                    None,
+                    None,
+                    f"duplicate key {key!r} (first at line {first[key].start_mark.line + 1})",
+                    key_node.start_mark,
+                )
+            if isinstance(key, str | int | float | bool):
+                first[key] = key_node
+        return super().construct_mapping(node, deep)
+
+
 def load_mission(path: str | Path) -> Mission:
     """Read and validate a mission file; raise :class:`MissionError` with every problem."""
     path = Path(path)
     try:
-        raw = yaml.safe_load(path.read_text(encoding="utf-8"))
+        raw = yaml.load(path.read_text(encoding="utf-8"), Loader=_UniqueKeyLoader)  # a SafeLoader
     except FileNotFoundError:
         raise MissionError([f"{path}: no such file"]) from None
     except (OSError, UnicodeDecodeError) as exc:

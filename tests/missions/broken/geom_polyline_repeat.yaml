@@ -1,0 +1,24 @@
+# expect: obstacles[0].polyline.points: point 2 repeats point 1
+# a wall with a zero-length segment
+name: broken
+vehicles:
+  list:
+  - id: 1
+    start: [0, 0]
+  - id: 2
+    start: [10, 0]
+  - id: 3
+    start: [20, 0]
+formation: {spacing: 10.0, angle: 90deg}
+target:
+  position: [100, 50]
+  approach_angle: 0deg
+  reach_radius: 5.0
+safety_radius: 1.0
+obstacles:
+- polyline:
+    points:
+    - [50, 0]
+    - [50, 20]
+    - [50, 20]
+    - [60, 20]

@@ -1,0 +1,21 @@
+# expect: vehicles.list[1].start: vehicle 2 starts within safety_radius 1 of obstacles[0]
+# a vehicle starting inside a circular obstacle
+name: broken
+vehicles:
+  list:
+  - id: 1
+    start: [0, 0]
+  - id: 2
+    start: [10, 0]
+  - id: 3
+    start: [20, 0]
+formation: {spacing: 10.0, angle: 90deg}
+target:
+  position: [100, 50]
+  approach_angle: 0deg
+  reach_radius: 5.0
+safety_radius: 1.0
+obstacles:
+- circle:
+    center: [10, 1]
+    radius: 3

@@ -1,0 +1,24 @@
+# expect: vehicles.list[0].start: vehicle 1 starts outside flight.geofence.polygon
+# a vehicle starting outside the geofence
+name: broken
+vehicles:
+  list:
+  - id: 1
+    start: [0, 0]
+  - id: 2
+    start: [10, 0]
+  - id: 3
+    start: [20, 0]
+formation: {spacing: 10.0, angle: 90deg}
+target:
+  position: [100, 50]
+  approach_angle: 0deg
+  reach_radius: 5.0
+safety_radius: 1.0
+flight:
+  geofence:
+    polygon:
+    - [5, -10]
+    - [200, -10]
+    - [200, 100]
+    - [5, 100]

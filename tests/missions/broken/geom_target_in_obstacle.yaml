@@ -1,0 +1,21 @@
+# expect: target.position: is within safety_radius 1 of obstacles[0]: the leader can never reach it
+# the target inside an obstacle
+name: broken
+vehicles:
+  list:
+  - id: 1
+    start: [0, 0]
+  - id: 2
+    start: [10, 0]
+  - id: 3
+    start: [20, 0]
+formation: {spacing: 10.0, angle: 90deg}
+target:
+  position: [100, 50]
+  approach_angle: 0deg
+  reach_radius: 5.0
+safety_radius: 1.0
+obstacles:
+- circle:
+    center: [100, 50]
+    radius: 10

@@ -1,0 +1,16 @@
+# expect: vehicles.list[0].start: Field required
+# a vehicle without a start
+name: broken
+vehicles:
+  list:
+  - {id: 1}
+  - id: 2
+    start: [10, 0]
+  - id: 3
+    start: [20, 0]
+formation: {spacing: 10.0, angle: 90deg}
+target:
+  position: [100, 50]
+  approach_angle: 0deg
+  reach_radius: 5.0
+safety_radius: 1.0

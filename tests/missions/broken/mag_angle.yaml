@@ -1,0 +1,17 @@
+# expect: formation.angle: angle '1e300deg' is more than one turn
+# an angle of 1e300 degrees
+name: broken
+vehicles:
+  list:
+  - id: 1
+    start: [0, 0]
+  - id: 2
+    start: [10, 0]
+  - id: 3
+    start: [20, 0]
+formation: {spacing: 10.0, angle: 1e300deg}
+target:
+  position: [100, 50]
+  approach_angle: 0deg
+  reach_radius: 5.0
+safety_radius: 1.0

@@ -1,0 +1,18 @@
+# expect: flight.control_rate: Input should be less than or equal to 100
+# a 1 kHz control loop
+name: broken
+vehicles:
+  list:
+  - id: 1
+    start: [0, 0]
+  - id: 2
+    start: [10, 0]
+  - id: 3
+    start: [20, 0]
+formation: {spacing: 10.0, angle: 90deg}
+target:
+  position: [100, 50]
+  approach_angle: 0deg
+  reach_radius: 5.0
+safety_radius: 1.0
+flight: {control_rate: 1000}

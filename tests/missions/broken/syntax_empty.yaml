@@ -1,0 +1,2 @@
+# expect: a mission is a mapping of keys
+# nothing but comments

@@ -1,0 +1,4 @@
+# expect: invalid YAML
+# a flow sequence never closed
+name: [unclosed
+formation: {spacing: 10}

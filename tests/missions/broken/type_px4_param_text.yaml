@@ -1,0 +1,19 @@
+# expect: flight.px4_params.MPC_XY_VEL_MAX: Input should be a valid number
+# a PX4 parameter value that is a word
+name: broken
+vehicles:
+  list:
+  - id: 1
+    start: [0, 0]
+  - id: 2
+    start: [10, 0]
+  - id: 3
+    start: [20, 0]
+formation: {spacing: 10.0, angle: 90deg}
+target:
+  position: [100, 50]
+  approach_angle: 0deg
+  reach_radius: 5.0
+safety_radius: 1.0
+flight:
+  px4_params: {MPC_XY_VEL_MAX: fast}
