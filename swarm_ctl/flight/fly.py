@@ -104,6 +104,13 @@ async def _vehicles(
         yield links, VehicleClock(opts.sitl_speed), stub
 
 
+def _simulator_links(mission: Mission, opts: FlyOptions, px4: Px4Sitl | None) -> list[Link]:
+    """The links of a simulator we start (none for real vehicles: theirs answer)."""
+    if mission.links()[0] is not None:
+        return []
+    return px4_links(mission) if px4 is not None else _links(mission, opts.base_port)
+
+
 def _px4(mission: Mission, opts: FlyOptions) -> Px4Sitl | None:
     """PX4 SITL for the mission, if asked for and the mission names no links; checked
     before anything starts. Real time only, on PX4's own fixed ports."""
@@ -120,7 +127,8 @@ def _px4(mission: Mission, opts: FlyOptions) -> Px4Sitl | None:
 
 async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutcome:
     """Fly ``mission``; never raises for vehicle trouble (that is in the result).
-    Raises :class:`Px4Error` before anything starts for an impossible PX4 SITL choice."""
+    Raises :class:`Px4Error` before anything starts for an impossible PX4 SITL choice,
+    :class:`PortsInUse` when something already talks on the simulator's ports."""
     stop = asyncio.Event()
     ids = mission.vehicle_ids()
     px4 = _px4(mission, opts)
@@ -128,10 +136,9 @@ async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutc
     # link or stub exists: done later, the compile would hold the interpreter while
     # the vehicles' telemetry piles up unread (see Controller.warm_up). Meanwhile, a
     # simulator we are about to start must find its ports quiet (PortsInUse).
-    probe = ensure_quiet(px4_links(mission) if px4 else _links(mission, opts.base_port))
     await asyncio.gather(
         asyncio.to_thread(Controller(mission.control_params).warm_up),
-        probe if mission.links()[0] is None else asyncio.sleep(0),
+        ensure_quiet(_simulator_links(mission, opts, px4)),
     )
     viewers: list[Viewer] = [TerminalView()] if opts.live else []
     viewers += opts.viewers

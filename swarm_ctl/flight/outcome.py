@@ -218,9 +218,8 @@ def _formation(result: FlightResult, done: str) -> list[Finding]:
 def _success(result: FlightResult) -> str:
     landed = sum(result.end_states.get(v) == LANDED for v in result.took_off)
     text = f"formation reached, {landed} vehicles landed and disarmed"
-    dropped = [f"{d.vehicle_id} ({d.reason})" for d in result.drops]
-    if dropped:
-        text += f"; dropped and landed: {', '.join(dropped)}"
+    for d in result.drops:
+        text += f"; vehicle {d.vehicle_id} left the formation ({d.reason})"
     return text
 
 

@@ -12,13 +12,16 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 import yaml
 from pymavlink import mavutil
 
 from swarm_ctl.flight.fly import FlyOutcome
 from swarm_ctl.flight.operator import OperatorChannel
+from swarm_ctl.flight.outcome import Exit
 from swarm_ctl.flight.sequence import Flight
+from swarm_ctl.record.trajectory import read_trajectory
 from swarm_ctl.view.snapshot import SwarmSnapshot
 from tests.fly.conftest import ROOT, Recorder, fly_file, lean, next_base
 
@@ -48,6 +51,23 @@ async def test_follower_killed_mid_flight(tmp_path: Path) -> None:
     assert out.result.final_formation_error < 0.2 * D
     assert out.stub_report is not None and out.stub_report["collisions"] == []
     assert_all_down(out, except_ids=(4,))
+    # vehicle 4 is still up there somewhere, flying its failsafes: not a success
+    assert out.verdict.code is Exit.LOST
+    assert out.verdict.reasons() == "vehicle 4 is silent at the end: not known landed"
+    # metrics.json judges the formation by the four still in it, vehicle 4 apart
+    metrics = json.loads((tmp_path / "log" / "metrics.json").read_text())
+    assert metrics["vehicles_in_formation"] == 4 and metrics["dropped"] == [4]
+    assert metrics["final_formation_error"] < 0.2 * D
+    assert metrics["time_to_formation"] is not None
+    assert metrics["end_states"] == {"1": "landed", "2": "landed", "3": "landed",
+                                     "4": "silent", "5": "landed"}  # fmt: skip
+    assert metrics["outcome"]["code"] == Exit.LOST and metrics["ok"] is False
+    # and the trajectory does not pretend to know where it went
+    traj = read_trajectory(tmp_path / "log" / "trajectory.csv")
+    v4 = traj.pos[:, list(traj.ids).index(4)]
+    after = traj.t > out.result.drops[0].t
+    assert after.any() and np.isnan(v4[after]).all()
+    assert np.isfinite(v4[traj.t < 25.0]).all()
 
 
 async def test_leader_killed_triggers_reelection(tmp_path: Path) -> None:
@@ -60,6 +80,7 @@ async def test_leader_killed_triggers_reelection(tmp_path: Path) -> None:
     assert changes[1]["old"] == 1 and changes[1]["new"] in (2, 3, 4, 5)
     assert out.result.arrived and out.result.final_formation_error < 0.2 * D
     assert_all_down(out, except_ids=(1,))
+    assert out.verdict.code is Exit.LOST
     events = (tmp_path / "log" / "events.jsonl").read_text()
     assert '"kind":"leader_change"' in events and '"reason":"broken"' in events
 
@@ -90,6 +111,9 @@ async def test_battery_failure_in_flight(
     v3 = next(v for v in out.stub_report["vehicles"] if v["sysid"] == 3)
     assert any("AUTO.LAND" in e["event"] for e in v3["log"]), v3["log"]
     assert_all_down(out)
+    # dropped but landed and disarmed: the flight still succeeded, and says who
+    assert out.verdict.code is Exit.OK, out.verdict.reasons()
+    assert f"vehicle 3 left the formation ({drops(out)[3]})" in out.verdict.summary
 
 
 async def test_vehicle_refusing_to_arm_stays_on_the_ground(tmp_path: Path) -> None:
@@ -103,6 +127,8 @@ async def test_vehicle_refusing_to_arm_stays_on_the_ground(tmp_path: Path) -> No
     assert out.stub_report is not None
     v3 = next(v for v in out.stub_report["vehicles"] if v["sysid"] == 3)
     assert v3["position"][:2] == pytest.approx(v3["start"], abs=0.01)  # never moved
+    assert out.verdict.code is Exit.OK  # the four that flew formed and landed
+    assert 3 not in out.result.took_off and 3 not in out.result.end_states
 
 
 async def test_too_few_vehicles_aborts_before_takeoff(tmp_path: Path) -> None:
@@ -112,6 +138,8 @@ async def test_too_few_vehicles_aborts_before_takeoff(tmp_path: Path) -> None:
     assert "only 4 of 5 vehicles armed, mission needs 5" in out.result.reason
     assert "Arming denied" in out.result.reason
     assert_all_down(out)  # the four that armed were landed/disarmed again
+    assert out.verdict.code is Exit.NOT_STARTED  # nothing took off
+    assert set(out.result.end_states.values()) == {"landed"}
 
 
 def _stub(n: int, base: int, tmp: Path, name: str) -> subprocess.Popen[bytes]:
@@ -162,6 +190,7 @@ async def test_wrong_system_id_is_refused_before_takeoff(tmp_path: Path) -> None
     assert f"link udpin://0.0.0.0:{base + 1} answers with system id 2, expected 5" in (
         out.result.reason
     )
+    assert out.verdict.code is Exit.NOT_STARTED
     assert not any(out.result.leader_changes)
 
 
@@ -212,8 +241,11 @@ def test_ctrl_c_mid_flight_lands_everyone_and_keeps_the_log(tmp_path: Path) -> N
         time.sleep(0.05)  # polling a file another process writes
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 1
-    assert b"aborted in phase abort: stopped by operator" in err
+    assert proc.returncode == Exit.ABORTED
+    last = err.decode().strip().splitlines()[-1]
+    assert last == (
+        f"mission line_formation: aborted: stopped by operator (signal) (exit 7, log in {log})"
+    )
     assert b"Traceback" not in err
     lines = [json.loads(x) for x in events.read_text().splitlines()]
     abort = [e for e in lines if e["kind"] == "abort"]
@@ -227,7 +259,9 @@ def test_ctrl_c_mid_flight_lands_everyone_and_keeps_the_log(tmp_path: Path) -> N
     while (msg := mlog.recv_match(type="COMMAND_LONG")) is not None:
         lands += msg.command == 21
     assert lands >= 5
-    assert json.loads((log / "metrics.json").read_text())["ok"] is False
+    metrics = json.loads((log / "metrics.json").read_text())
+    assert metrics["ok"] is False and metrics["outcome"]["name"] == "aborted"
+    assert lines[-1]["kind"] == "outcome" and lines[-1]["code"] == Exit.ABORTED
 
 
 async def test_a_controller_stall_is_not_mistaken_for_silent_vehicles(
@@ -291,6 +325,10 @@ async def test_operator_command_ends_the_flight_with_every_vehicle_in_it(
         assert v["mode"] == mode, v
     if action == "land":
         assert_all_down(out)
+        assert out.verdict.code is Exit.ABORTED
+    else:  # held in the air as asked: aborted, and nobody is down yet
+        assert out.verdict.code is Exit.NOT_DOWN
+        assert {f.code for f in out.verdict.findings} == {Exit.NOT_DOWN, Exit.ABORTED}
     events = [json.loads(x) for x in (tmp_path / "log" / "events.jsonl").read_text().splitlines()]
     (command,) = [e for e in events if e["kind"] == "operator"]
     assert command["action"] == action

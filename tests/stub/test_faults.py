@@ -142,3 +142,72 @@ async def test_a_stall_backlog_is_read_in_one_poll(stub_and_gcs: tuple[Stub, Gcs
         gcs.heartbeat()
     await sleep_after_poll(0.0)
     assert stub.truth()["datagrams"]["in"] - before >= 100
+
+
+# -- faults checked at start, in vehicle time ------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("plan", "flag"),
+    [
+        (FaultPlan(kills=[(9, 10.0)]), "--kill=9@10"),
+        (FaultPlan(battery_fails=[(6, 0.0)]), "--battery-fail=6@0"),
+        (FaultPlan(ack_drops=[(7, None, 1.0)]), "--drop-ack=7@1"),
+    ],
+)
+def test_a_fault_for_a_vehicle_the_stub_lacks_is_refused_at_start(
+    plan: FaultPlan, flag: str
+) -> None:
+    """Not a KeyError mid-flight: the stub does not start."""
+    with pytest.raises(ValueError, match=f"{flag}: no vehicle has system id") as info:
+        Stub(StubConfig(vehicles=5, faults=plan))
+    assert "the stub's are 1..5" in str(info.value)
+
+
+def test_fault_arguments_parse_or_say_why() -> None:
+    from sitl_stub.faults import parse_ack_drop, parse_at
+
+    assert parse_ack_drop("3@12.5") == (3, None, 12.5)
+    assert parse_ack_drop("3:COMPONENT_ARM_DISARM@0") == (3, ARM, 0.0)
+    assert parse_ack_drop("2:MAV_CMD_DO_SET_MODE@1") == (2, mavlink.MAV_CMD_DO_SET_MODE, 1.0)
+    assert parse_ack_drop("2:400@1") == (2, 400, 1.0)
+    for bad, words in [
+        ("3", "SYSID[:COMMAND]@SECONDS"),
+        ("x:400@1", "SYSID[:COMMAND]@SECONDS"),
+        ("3:FLY@1", "'FLY' is not a MAV_CMD"),
+        ("3@-1", "seconds >= 0"),
+        ("3@nan", "seconds >= 0"),
+    ]:
+        with pytest.raises(ValueError, match=words.replace("[", r"\[").replace("]", r"\]")):
+            parse_ack_drop(bad)
+    with pytest.raises(ValueError, match="seconds >= 0"):
+        parse_at("2@inf")
+
+
+async def test_drop_ack_carries_the_command_out_and_loses_its_ack(base_port: int) -> None:
+    """The half-done command of a lossy link: the vehicle arms, the ground station never
+    hears that it did. Other commands are still acknowledged."""
+    plan = FaultPlan(ack_drops=[(1, ARM, 0.0)])
+    async with Stub(StubConfig(vehicles=1, base_port=base_port, speed=2.0, faults=plan)) as stub:
+        gcs = await open_gcs(base_port)
+        gcs.heartbeat()
+        assert (await gcs.command(31000)).result == 3  # unknown command: still answered
+        with pytest.raises(AssertionError, match="timed out"):
+            await gcs.command(ARM, 1, timeout=1.0)
+        assert stub.vehicles[0].armed  # carried out all the same
+        assert stub.truth()["datagrams"]["acks_dropped_by_fault"] == 1
+        gcs.close()
+
+
+async def test_latency_is_vehicle_time(base_port: int) -> None:
+    """--latency, like --kill's time, is in simulated seconds: at 4x the same latency
+    is a quarter of the wall time."""
+    plan = FaultPlan(latency=0.4)
+    async with Stub(StubConfig(vehicles=1, base_port=base_port, speed=4.0, faults=plan)) as stub:
+        gcs = await open_gcs(base_port)
+        sim0, wall0 = stub.sim_time, time.monotonic()
+        assert (await gcs.command(31000)).result == 3
+        sim, wall = stub.sim_time - sim0, time.monotonic() - wall0
+        assert sim >= 0.8  # 0.4 s of vehicle time each way
+        assert wall < 0.6  # 0.2 s wall; wall-second latency would have been 0.8 s
+        gcs.close()
