@@ -31,7 +31,7 @@ The simulation and its I/O:
 - ``mission_file``   the few mission keys the stub reads
 - ``collisions``     ground-truth contacts between vehicles and with obstacles
 - ``report``         the ground-truth report (``Stub.truth()``, ``--report``)
-- ``faults``         loss, latency, kill, battery failure
+- ``faults``         loss, latency, kill, battery failure, lost COMMAND_ACKs
 - ``cli``            ``sitl-stub`` / ``python -m sitl_stub``
 
 In-process use (tests)::
@@ -41,7 +41,7 @@ In-process use (tests)::
         stub.fail_battery(1)         # battery failure: warnings, COM_LOW_BAT_ACT
         stub.set_drop(0.1)           # 10 % loss each way, all links
         stub.set_link_drop(1, up=1)  # vehicle 1's uplink dies
-        stub.set_latency(0.05)       # 50 ms (wall) each way
+        stub.set_latency(0.05)       # 50 ms (simulated) each way
         stub.truth()                 # ground truth, the --report schema
         stub.position_world(1)       # (east, north, up) in the mission frame
 """
