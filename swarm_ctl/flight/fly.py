@@ -173,7 +173,7 @@ async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutc
                     await swarm.close()
             report = stub.report() if stub else None
             verdict = judge(result, report, dict(zip(mission.system_ids(), ids, strict=True)))
-            flight.journal.write("outcome", result.t_end, **verdict.as_dict())  # log, viewers
+            flight.journal.event("outcome", **verdict.as_dict())  # log and viewers, t now
             metrics = _finish_log(log, mission, result, report, viewers, verdict)
     return FlyOutcome(result, metrics, report, opts.log_dir, verdict)
 

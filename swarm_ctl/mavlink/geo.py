@@ -58,6 +58,8 @@ class MapProjection:
         distance = math.hypot(north, east)
         if distance == 0.0:
             return self.lat0, self.lon0
+        if not math.isfinite(distance):  # finite coordinates whose distance overflows
+            return math.nan, math.nan
         c = distance / EARTH_RADIUS  # angular distance, and α the azimuth:
         cos_a, sin_a = north / distance, east / distance
         sin_c, cos_c = math.sin(c), math.cos(c)

@@ -108,6 +108,13 @@ def test_origin_from_home_round_trip(bearing: float, distance: float) -> None:
     assert math.hypot(*MapProjection(*o).project(lat, lon)) < 1e-6
 
 
+def test_a_point_too_far_to_measure_has_no_place_on_earth() -> None:
+    """Finite coordinates whose distance overflows (1e300 m east, 1.8e308 m north) are
+    nowhere, not a math domain error in a viewer (found by the MQTT payload property)."""
+    lat, lon = MapProjection(*HOME[:2]).reproject(1.7976931348623157e308, 1.9e300)
+    assert math.isnan(lat) and math.isnan(lon)
+
+
 def test_frame_change_hand_values() -> None:
     """O's local points land where spherical trigonometry puts them in the mission."""
     frame = MapProjection(HOME[0], HOME[1]).frame(O_LAT, O_LON)
