@@ -5,5 +5,6 @@
 ``bringup`` readies one vehicle, ``actions`` commands many; ``operator`` and ``relay``
 carry viewers' commands and events in; ``fly`` and ``watch`` wire links, clock, log and
 viewers; ``embedded_stub`` and ``px4_sitl`` are the simulated vehicles, and
-``port_probe`` makes sure nothing else talks on their ports. May import every layer below: control, mavlink, safety, record, view.
+``port_probe`` makes sure nothing else talks on their ports. May import every layer
+below: control, mavlink, safety, record, view.
 """

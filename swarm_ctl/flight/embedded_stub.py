@@ -138,15 +138,16 @@ class EmbeddedStub:
             return "no output"
         return err.splitlines()[-1] if err else "no output"
 
-    def watch(self, on_death: Callable[[str], None]) -> None:
-        """Call ``on_death(reason)`` if the stub exits before :meth:`stop` asks it to."""
+    def watch(self, on_death: Callable[[str, bool], None]) -> None:
+        """Call ``on_death(reason, True)`` if the stub exits before :meth:`stop` asks it
+        to: every vehicle went with it, the flight must end."""
         proc = self.proc
         assert proc is not None, "watch a started stub"
 
         async def wait() -> None:
             code = await proc.wait()
             if not self._stopping:
-                on_death(f"sitl stub died mid-flight (exit {code}): {self.last_error()}")
+                on_death(f"sitl stub died mid-flight (exit {code}): {self.last_error()}", True)
 
         self._watcher = asyncio.create_task(wait(), name="stub-watch")
 

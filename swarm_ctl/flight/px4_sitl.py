@@ -171,25 +171,32 @@ class Px4Sitl:
     async def __aexit__(self, *exc: object) -> None:
         await self.stop()
 
-    def watch(self, on_death: Callable[[str], None]) -> None:
-        """Call ``on_death(reason)`` if an instance exits before :meth:`stop` asks it to."""
+    def watch(self, on_death: Callable[[str, bool], None]) -> None:
+        """Call ``on_death(reason, False)`` for each instance that exits before :meth:`stop`
+        asks it to: one instance is one vehicle, the flight goes on without it."""
         procs = list(self.procs)
 
         async def wait() -> None:
             waits = {asyncio.ensure_future(p.wait()): i for i, p in enumerate(procs)}
+            pending = set(waits)
             try:
-                done, _ = await asyncio.wait(waits, return_when=asyncio.FIRST_COMPLETED)
+                while pending and not self._stopping:
+                    done, pending = await asyncio.wait(pending, return_when=asyncio.FIRST_COMPLETED)
+                    for i in sorted(waits[w] for w in done):
+                        if not self._stopping:
+                            on_death(self._death(i, procs[i].returncode), False)
             finally:
                 for w in waits:
                     w.cancel()
-            if not self._stopping:
-                i = waits[next(iter(done))]
-                on_death(
-                    f"PX4 instance {i} died mid-flight (exit {procs[i].returncode}): "
-                    f"{self._last_line(i)}"
-                )
 
         self._watcher = asyncio.create_task(wait(), name="px4-watch")
+
+    def _death(self, i: int, code: int | None) -> str:
+        vehicle = self.mission.vehicle_ids()[i]
+        return (
+            f"PX4 instance {i} (vehicle {vehicle}) died mid-flight (exit {code}): "
+            f"{self._last_line(i)}"
+        )
 
     async def stop(self) -> None:
         """SIGTERM every instance (PX4 closes its ULog), SIGKILL what outlives the grace."""

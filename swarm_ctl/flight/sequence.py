@@ -149,14 +149,17 @@ class Flight:
         if self.stop.is_set():
             raise Abort("stopped by operator (signal)")
 
-    def simulator_died(self, reason: str) -> None:
-        """The simulator flying the vehicles (stub or PX4 SITL) is gone: say so, and end
-        the flight at its next tick rather than wait for every vehicle to fall silent."""
-        if self._failure is None:
+    def simulator_died(self, reason: str, abort: bool = True) -> None:
+        """The simulator flying the vehicles is gone: say so, and (``abort``: the one
+        process that flew them all, the stub) end the flight at its next tick rather than
+        wait for every vehicle to fall silent. One PX4 instance is one vehicle: that one
+        is dropped as silent and the others fly on."""
+        died = self.result.simulator_died
+        self.result.simulator_died = f"{died}; {reason}" if died else reason
+        self.journal.event("error", message=reason)
+        self.journal.message = reason
+        if abort and self._failure is None:
             self._failure = reason
-            self.result.simulator_died = reason
-            self.journal.event("error", message=reason)
-            self.journal.message = reason
 
     def operator(self, action: str) -> str:
         """An operator's command to the whole swarm (hold, land, rtl or abort all): the

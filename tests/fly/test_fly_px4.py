@@ -21,6 +21,7 @@ import pytest
 from pymavlink import mavutil
 
 from swarm_ctl.flight.fly import FlyOptions, FlyOutcome, fly
+from swarm_ctl.flight.outcome import Exit
 from swarm_ctl.flight.px4_sitl import BUNDLE_ENV, TARBALL
 from swarm_ctl.mavlink.geo import MapProjection
 from swarm_ctl.mission import Mission, load_mission
@@ -155,6 +156,7 @@ def test_px4_forms_lands_and_disarms(flown: tuple[FlyOutcome, Path]) -> None:
     assert r.ok, r.reason
     assert str(r.phase) == "done" and r.arrived and not r.drops
     assert r.formation_reached_at is not None
+    assert outcome.verdict.code is Exit.OK, outcome.verdict.reasons()
     assert_no_px4_left(log)
     mission = load_mission(DEFAULT)
     tracks = read_tlog(log / "flight.tlog", mission)
@@ -188,6 +190,12 @@ def test_px4_vehicle_killed_in_formation(tmp_path: Path) -> None:
     assert {d.vehicle_id: d.reason for d in r.drops} == {4: "silent"}
     assert r.formation_reached_at is not None and r.formation_reached_at > killer.killed_at
     assert r.arrived and r.final_formation_error < 0.2 * D
+    # the flight went on without it, and the verdict names the dead instance first
+    assert outcome.verdict.code is Exit.SIM_DIED
+    assert outcome.verdict.findings[0].text.startswith(
+        "PX4 instance 3 (vehicle 4) died mid-flight (exit -9)"
+    )
+    assert {f.code for f in outcome.verdict.findings} == {Exit.SIM_DIED, Exit.LOST}
     assert_no_px4_left(tmp_path / "log")
     mission = load_mission(DEFAULT)
     tracks = read_tlog(tmp_path / "log" / "flight.tlog", mission)
