@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from playwright.async_api import expect
 
+from swarm_ctl.flight.outcome import Exit
 from swarm_ctl.mission import load_mission
 from swarm_ctl.record.metrics import compute_metrics
 from swarm_ctl.record.trajectory import read_trajectory
@@ -44,6 +45,8 @@ def assert_common(out: Any, sim: dict[str, Any]) -> None:
     r, m = out.result, out.metrics
     assert r.ok, r.reason
     assert r.arrived and not r.drops
+    # formed at the target, everyone down, nothing hit: exit 0
+    assert out.verdict.code is Exit.OK, out.verdict.reasons()
     assert m["collisions"]["total"] == 0
     assert out.stub_report["collisions"] == []  # the stub's ground truth agrees
     assert m["min_pairwise_distance"] > 25.0  # d = 60: nobody came near anybody
