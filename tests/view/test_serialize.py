@@ -139,6 +139,8 @@ EVENTS = [
     ("error", {"message": "vehicles still armed"}),
     ("abort", {"reason": "operator", "action": "land"}),
     ("operator", {"action": "land", "result": "land sent to 5 vehicles"}),
+    ("outcome", {"code": 6, "name": "lost", "summary": "vehicle 4 is silent at the end",
+                 "reasons": [{"code": "lost", "text": "vehicle 4 is silent at the end"}]}),
     ("something_new", {"anything": [1, 2]}),
 ]  # fmt: skip
 
