@@ -195,6 +195,13 @@ def _end_states(result: FlightResult) -> list[Finding]:
             out.append(
                 Finding(Exit.LOST, f"vehicle {vehicle} is silent at the end: not known landed")
             )
+        elif state == SILENT:  # armed by us on the ground, then nothing more was heard
+            out.append(
+                Finding(
+                    Exit.NOT_DOWN,
+                    f"vehicle {vehicle} may still be armed on the ground (silent since it armed)",
+                )
+            )
         elif state == ARMED:
             where = "in the air or on the ground" if vehicle in took_off else "on the ground"
             out.append(Finding(Exit.NOT_DOWN, f"vehicle {vehicle} is still armed ({where})"))

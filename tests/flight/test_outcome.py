@@ -67,6 +67,11 @@ def test_a_vehicle_dropped_and_landed_keeps_the_flight_ok_and_is_named() -> None
         ({"end_states": {1: "landed", 2: "silent", 3: "landed"}}, Exit.LOST, "2 is silent"),
         ({"end_states": {1: "landed", 2: "landed", 3: "armed"}}, Exit.NOT_DOWN, "3 is still"),
         (
+            {"took_off": [1, 2], "end_states": {1: "landed", 2: "landed", 3: "silent"}},
+            Exit.NOT_DOWN,
+            "vehicle 3 may still be armed on the ground (silent since it armed)",
+        ),
+        (
             {"ok": False, "phase": Phase.ABORT, "reason": "stopped by operator (signal)"},
             Exit.ABORTED,
             "stopped by operator (signal)",
