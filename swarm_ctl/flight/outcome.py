@@ -257,6 +257,10 @@ class SeparationRecord:
     _inside: dict[tuple[int, int], dict[str, Any]] = field(default_factory=dict)
 
     def update(self, t: float, interventions: Sequence[Intervention], heard: np.ndarray) -> None:
+        """One control period's interventions (every period: a pair that no longer
+        appears has left, and its next approach is a new episode)."""
+        if not interventions and not self._inside:
+            return
         now: dict[tuple[int, int], dict[str, Any]] = {}
         for iv in interventions:
             if iv.kind != "separation" or iv.other is None or iv.value >= self.safety_radius:

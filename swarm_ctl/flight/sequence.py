@@ -343,9 +343,8 @@ class Flight:
         self.swarm.publish(self.v_cmd, self.vz_cmd, self.active)
         t = self.clock.now()
         self.journal.envelope(t, self.interventions.update(t, out))
-        if out.interventions:
-            heard = self.fleet.link_ok(t, self.settings.link_timeout)
-            self.separation.update(t, out.interventions, heard)
+        heard = self.fleet.link_ok(t, self.settings.link_timeout)
+        self.separation.update(t, out.interventions, heard)
 
     def _log_states(self, t: float, pos: FloatArray, leader: int) -> None:
         """One trajectory sample of every vehicle that took off; a silent one's position
