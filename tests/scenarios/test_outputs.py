@@ -86,6 +86,27 @@ def test_formation_error_and_time_to_formation_from_positions(params: Params) ->
     assert metrics["final_formation_error"] == pytest.approx(0.0)
 
 
+def test_a_dropped_vehicle_leaves_the_formation_figures_but_not_the_distances(
+    params: Params,
+) -> None:
+    """Vehicle 4 left at t = 1 and hovers 10 m off the leader: the three others formed a
+    row of three, which is what the formation figures judge from then on; its position
+    still counts for the distances while it is known."""
+    p = params(target=(1000.0, 0.0))  # heading east, δ_d = 90°: nodes north of the leader
+    row = [[0.0, 0.0], [0.0, 60.0], [0.0, 120.0]]
+    away = [10.0, 0.0]
+    pos = np.array([[*row, [0.0, 180.0]], [*row, away], [*row, away]], dtype=float)
+    metrics = compute_metrics(_traj(pos), p, safety_radius=2.0, dropped={4: 1.0})
+    assert metrics["final_formation_error"] == pytest.approx(0.0)
+    assert metrics["time_to_formation"] == pytest.approx(0.0)
+    assert (metrics["vehicles"], metrics["vehicles_in_formation"]) == (4, 3)
+    assert metrics["dropped"] == [4]
+    assert metrics["min_pairwise_distance"] == pytest.approx(10.0)
+    # judged as if it were still in the formation, the row of four is never complete
+    everyone = compute_metrics(_traj(pos), p, safety_radius=2.0)
+    assert everyone["final_formation_error"] == pytest.approx(60.0)
+
+
 def test_leader_changes_from_events_or_from_the_leader_column(params: Params) -> None:
     pos = np.zeros((3, 2, 2))
     pos[:, 1] = [0.0, 100.0]
