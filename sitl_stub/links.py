@@ -126,10 +126,13 @@ class Links:
         faults: LinkFaults,
         deliver: Deliver,
         traffic: Traffic | None = None,
+        speed: float = 1.0,
     ) -> None:
         """Vehicle i sends to ``targets[i]`` until it latches a partner;
-        ``deliver(i, data, sender)`` gets each datagram that reaches vehicle i."""
+        ``deliver(i, data, sender)`` gets each datagram that reaches vehicle i;
+        ``speed`` (simulated s per wall s) turns the plan's latency into wall time."""
         self.faults = faults
+        self.speed = speed
         self.traffic = Traffic() if traffic is None else traffic
         self.targets = [port for _, port in targets]  # where each sends until latched
         self.partners: list[tuple[str, int]] = list(targets)
@@ -180,7 +183,7 @@ class Links:
     def _send_datagram(self, i: int, data: bytes) -> None:
         if self.faults.lose_downlink(i):
             return
-        latency = self.faults.plan.latency
+        latency = self.faults.plan.latency / self.speed
         if latency > 0:
             asyncio.get_running_loop().call_later(latency, self._transmit, i, data)
         else:
@@ -201,7 +204,7 @@ class Links:
         """A datagram read from vehicle i's socket: lost, delayed, or delivered."""
         if self.faults.lose_uplink(i):
             return
-        latency = self.faults.plan.latency
+        latency = self.faults.plan.latency / self.speed
         if latency > 0:
             asyncio.get_running_loop().call_later(latency, self._arrive, i, data, sender)
         else:

@@ -114,6 +114,7 @@ class Stub:
     def __init__(self, config: StubConfig) -> None:
         self.config = config
         self.roster = roster = Roster(config.starts(), config.origin_home())
+        config.faults.check(roster.sysids)  # ValueError, before anything is bound
         self.n = len(roster.starts)
         self.vehicles = [self._vehicle(sysid) for sysid in roster.sysids]
         for sysid, charge in config.faults.charges:
@@ -147,6 +148,7 @@ class Stub:
             ],
             self.link_faults,
             partial(self._on_datagram, API_LINK),
+            speed=config.speed,
         )
         self.gcs_links: Links | None = None
         if config.gcs_port is not None:
@@ -155,6 +157,7 @@ class Stub:
                 self.link_faults,
                 partial(self._on_datagram, GCS_LINK),
                 self.links.traffic,  # one set of counters for the report
+                speed=config.speed,
             )
         self.all_links = [self.links] if self.gcs_links is None else [self.links, self.gcs_links]
         self.clock = SimClock(config.speed, config.tick)
@@ -262,6 +265,7 @@ class Stub:
         self.link_faults.set_link_drop(self.index_of(sysid), up, down)
 
     def set_latency(self, seconds: float) -> None:
+        """Simulated seconds added to every datagram, each way."""
         self.config.faults.latency = seconds
 
     def position_world(self, sysid: int) -> tuple[float, float, float]:
@@ -350,6 +354,8 @@ class Stub:
         for action in actions:
             on = every if origin is None else (origin,)
             if isinstance(action, Out):
+                if action.name == "COMMAND_ACK" and self._ack_lost(i, action.fields["command"]):
+                    continue
                 if action.name in EVERY_LINK:
                     on = every
                 for link in on:
@@ -373,6 +379,14 @@ class Stub:
         for link in every:
             if frames[link]:
                 self.all_links[link].send(i, frames[link])
+
+    def _ack_lost(self, i: int, command: int) -> bool:
+        """The plan's --drop-ack: the command was carried out, its ACK never leaves."""
+        sysid = self.roster.sysids[i]
+        if not self.fault_schedule.ack_lost(sysid, command, self.sim_time):
+            return False
+        self.link_faults.acks_dropped += 1
+        return True
 
     def _on_datagram(self, link: int, i: int, data: bytes, sender: Address) -> None:
         """A datagram that reached vehicle i on ``link``: latch that link's partner, check

@@ -4,7 +4,9 @@ it), and write the log.
 This is the composition root: it picks the links (the mission's, or the bundled stub's
 on loopback), builds the clock, the :class:`~swarm_ctl.mavlink.swarm.Swarm`, the flight log and
 the live view, installs the Ctrl-C/SIGTERM handlers that turn a signal into an orderly
-abort, runs :class:`~swarm_ctl.flight.sequence.Flight`, and finally writes metrics and plots.
+abort, runs :class:`~swarm_ctl.flight.sequence.Flight`, and finally writes metrics and plots
+and the verdict (:mod:`swarm_ctl.flight.outcome`). Before it starts a simulator it makes
+sure nothing already talks on the simulator's ports (:mod:`swarm_ctl.flight.port_probe`).
 :func:`check` runs the same pre-flight check on a read-only swarm and stops there.
 """
 
@@ -25,6 +27,8 @@ from swarm_ctl.flight import check as preflight_check
 from swarm_ctl.flight.embedded_stub import EmbeddedStub, StubOptions, wiring_for
 from swarm_ctl.flight.journal import FlightResult
 from swarm_ctl.flight.operator import OperatorChannel
+from swarm_ctl.flight.outcome import Outcome, judge
+from swarm_ctl.flight.port_probe import ensure_quiet
 from swarm_ctl.flight.px4_sitl import Px4Error, Px4Sitl, find_bundle, px4_links
 from swarm_ctl.flight.relay import EventRelay
 from swarm_ctl.flight.sequence import Flight
@@ -67,12 +71,13 @@ class FlyOptions:
 
 @dataclass
 class FlyOutcome:
-    """What ``fly`` reports back: the flight result, metrics and stub ground truth."""
+    """What ``fly`` reports back: the flight result, metrics, stub ground truth, verdict."""
 
     result: FlightResult
     metrics: dict[str, Any]
     stub_report: dict[str, Any] | None
     log_dir: Path
+    verdict: Outcome
 
 
 def _links(mission: Mission, base_port: int) -> list[Link]:
@@ -85,15 +90,16 @@ def _links(mission: Mission, base_port: int) -> list[Link]:
 @contextlib.asynccontextmanager
 async def _vehicles(
     mission: Mission, opts: FlyOptions, px4: Px4Sitl | None
-) -> AsyncIterator[tuple[list[Link], VehicleClock, EmbeddedStub | None]]:
-    """Real links at wall speed, PX4 SITL in real time, or the stub at ``sitl_speed``."""
+) -> AsyncIterator[tuple[list[Link], VehicleClock, EmbeddedStub | Px4Sitl | None]]:
+    """Real links at wall speed, PX4 SITL in real time, or the stub at ``sitl_speed``;
+    the third is the simulator we started, if any."""
     named = mission.links()[0] is not None
     if named and opts.sitl != "stub":
         yield _links(mission, opts.base_port), VehicleClock(1.0), None
         return
     if px4 is not None:
         async with px4:
-            yield px4_links(mission), VehicleClock(1.0), None
+            yield px4_links(mission), VehicleClock(1.0), px4
         return
     links = _links(mission, opts.base_port)
     stub = EmbeddedStub(mission, opts.log_dir, _stub_options(mission, opts))
@@ -110,6 +116,14 @@ def _stub_options(mission: Mission, opts: FlyOptions) -> StubOptions:
     if mission.links()[0] is None:
         return options
     return wiring_for(_links(mission, opts.base_port), options)
+
+
+def _simulator_links(mission: Mission, opts: FlyOptions, px4: Px4Sitl | None) -> list[Link]:
+    """The links of a simulator we start (none for real vehicles: theirs answer; with
+    ``--sitl stub`` the mission's own links are the stub's)."""
+    if mission.links()[0] is not None and opts.sitl != "stub":
+        return []
+    return px4_links(mission) if px4 is not None else _links(mission, opts.base_port)
 
 
 def _px4(mission: Mission, opts: FlyOptions) -> Px4Sitl | None:
@@ -131,7 +145,8 @@ def _px4(mission: Mission, opts: FlyOptions) -> Px4Sitl | None:
 async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutcome:
     """Fly ``mission``; never raises for vehicle trouble (that is in the result).
     Raises :class:`Px4Error` or :class:`StubError` before anything starts for an
-    impossible PX4 SITL or stub choice."""
+    impossible PX4 SITL or stub choice, :class:`PortsInUse` when something already talks
+    on the simulator's ports."""
     stop = asyncio.Event()
     ids = mission.vehicle_ids()
     px4 = _px4(mission, opts)
@@ -139,14 +154,19 @@ async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutc
         _stub_options(mission, opts)  # a mission's links the stub cannot serve: say so now
     # Load (on a machine's first run: compile, ~15 s) the control kernels before any
     # link or stub exists: done later, the compile would hold the interpreter while
-    # the vehicles' telemetry piles up unread (see Controller.warm_up).
-    await asyncio.to_thread(Controller(mission.control_params).warm_up)
+    # the vehicles' telemetry piles up unread (see Controller.warm_up). Meanwhile, a
+    # simulator we are about to start must find its ports quiet (PortsInUse).
+    await asyncio.gather(
+        asyncio.to_thread(Controller(mission.control_params).warm_up),
+        ensure_quiet(_simulator_links(mission, opts, px4)),
+    )
     viewers: list[Viewer] = [TerminalView()] if opts.live else []
     viewers += opts.viewers
     stub: EmbeddedStub | None = None
     async with running(viewers):
         with stop_on_signals(stop), _frozen_heap(), FlightLog(opts.log_dir, mission_path) as log:
-            async with _vehicles(mission, opts, px4) as (links, clock, stub):
+            async with _vehicles(mission, opts, px4) as (links, clock, sim):
+                stub = sim if isinstance(sim, EmbeddedStub) else None
                 home = (mission.home.lat, mission.home.lon, mission.home.alt)
                 swarm = Swarm(
                     ids,
@@ -160,6 +180,8 @@ async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutc
                 await swarm.open()
                 try:
                     flight = Flight(mission, swarm, log, viewers, stop)
+                    if sim is not None:
+                        sim.watch(flight.simulator_died)
                     if opts.operator is not None:
                         opts.operator.target = flight
                     if opts.relay is not None:
@@ -170,8 +192,10 @@ async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutc
                         opts.relay.bind(None)
                     await swarm.close()
             report = stub.report() if stub else None
-            metrics = _finish_log(log, mission, result, report, viewers)
-    return FlyOutcome(result, metrics, report, opts.log_dir)
+            verdict = judge(result, report, dict(zip(mission.system_ids(), ids, strict=True)))
+            flight.journal.event("outcome", **verdict.as_dict())  # log and viewers, t now
+            metrics = _finish_log(log, mission, result, report, viewers, verdict)
+    return FlyOutcome(result, metrics, report, opts.log_dir, verdict)
 
 
 @dataclass
@@ -200,7 +224,8 @@ async def check(mission: Mission, mission_path: Path, opts: FlyOptions) -> Check
     stub: EmbeddedStub | None = None
     stop = asyncio.Event()
     with stop_on_signals(stop), FlightLog(opts.log_dir, mission_path) as log:
-        async with _vehicles(mission, opts, px4) as (links, clock, stub):
+        async with _vehicles(mission, opts, px4) as (links, clock, sim):
+            stub = sim if isinstance(sim, EmbeddedStub) else None
             home = (mission.home.lat, mission.home.lon, mission.home.alt)
             swarm = Swarm(
                 mission.vehicle_ids(),
@@ -247,17 +272,24 @@ def _finish_log(
     mission: Mission,
     result: FlightResult,
     report: dict[str, Any] | None,
-    viewers: Sequence[Viewer] = (),
+    viewers: Sequence[Viewer],
+    verdict: Outcome,
 ) -> dict[str, Any]:
-    """metrics.json and plots from the recorded trajectory, as ``simulate`` writes them."""
+    """metrics.json and plots from the recorded trajectory, as ``simulate`` writes them;
+    the formation figures count only the vehicles still in the formation."""
     log.flush()
     metrics: dict[str, Any] = {
         "mission": mission.name,
-        "ok": result.ok,
+        "ok": verdict.ok,
+        "outcome": verdict.as_dict(),
+        "completed": result.ok,
         "phase": str(result.phase),
         "reason": result.reason,
         "arrived": result.arrived,
+        "formed": result.formed,
         "drops": [{"vehicle": d.vehicle_id, "t": d.t, "reason": d.reason} for d in result.drops],
+        "end_states": {str(v): state for v, state in result.end_states.items()},
+        "separation_breaches": result.separation_breaches,
         "late_ticks": result.late_ticks,
         "worst_tick_lag": result.worst_tick_lag,
         "formation_error_active": result.final_formation_error,
@@ -272,7 +304,10 @@ def _finish_log(
     if path.exists():
         params = mission.control_params
         traj = read_trajectory(path)
-        metrics.update(compute_metrics(traj, params, mission.safety_radius, result.core_events))
+        dropped = {d.vehicle_id: d.t for d in result.drops}  # the trajectory's clock
+        metrics.update(
+            compute_metrics(traj, params, mission.safety_radius, result.core_events, dropped)
+        )
         plot_trajectories(
             traj,
             params,

@@ -16,6 +16,7 @@ import os
 import signal
 import tarfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from swarm_ctl.mavlink.geo import MapProjection
@@ -90,6 +91,8 @@ class Px4Sitl:
         self.bundle = bundle
         self.workdir = log_dir / "px4"
         self.procs: list[asyncio.subprocess.Process] = []
+        self._stopping = False
+        self._watcher: asyncio.Task[None] | None = None
 
     def instance_dir(self, index: int) -> Path:
         return self.workdir / f"instance_{index}"
@@ -169,8 +172,38 @@ class Px4Sitl:
     async def __aexit__(self, *exc: object) -> None:
         await self.stop()
 
+    def watch(self, on_death: Callable[[str, bool], None]) -> None:
+        """Call ``on_death(reason, False)`` for each instance that exits before :meth:`stop`
+        asks it to: one instance is one vehicle, the flight goes on without it."""
+        procs = list(self.procs)
+
+        async def wait() -> None:
+            waits = {asyncio.ensure_future(p.wait()): i for i, p in enumerate(procs)}
+            pending = set(waits)
+            try:
+                while pending and not self._stopping:
+                    done, pending = await asyncio.wait(pending, return_when=asyncio.FIRST_COMPLETED)
+                    for i in sorted(waits[w] for w in done):
+                        if not self._stopping:
+                            on_death(self._death(i, procs[i].returncode), False)
+            finally:
+                for w in waits:
+                    w.cancel()
+
+        self._watcher = asyncio.create_task(wait(), name="px4-watch")
+
+    def _death(self, i: int, code: int | None) -> str:
+        vehicle = self.mission.vehicle_ids()[i]
+        return (
+            f"PX4 instance {i} (vehicle {vehicle}) died mid-flight (exit {code}): "
+            f"{self._last_line(i)}"
+        )
+
     async def stop(self) -> None:
         """SIGTERM every instance (PX4 closes its ULog), SIGKILL what outlives the grace."""
+        self._stopping = True
+        if self._watcher is not None:
+            self._watcher.cancel()
         alive = [p for p in self.procs if p.returncode is None]  # their groups still exist
         for proc in alive:
             _signal_group(proc, signal.SIGTERM)

@@ -46,6 +46,7 @@ EventKind = Literal[
     "info",
     "formation",
     "preflight",
+    "outcome",
 ]
 RESERVED_FIELDS = frozenset({"t", "wall", "kind"})
 

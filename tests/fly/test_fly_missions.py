@@ -26,6 +26,7 @@ import numpy as np
 import pytest
 
 from swarm_ctl.control import FormationReached
+from swarm_ctl.flight.outcome import Exit
 from swarm_ctl.mission import Mission, load_mission
 from swarm_ctl.record.metrics import compute_metrics, formation_error_series
 from swarm_ctl.record.trajectory import Trajectory, read_trajectory
@@ -127,6 +128,7 @@ def test_flown_mission_keeps_its_promise(flown: Any, name: str) -> None:
     run: Flown = flown(name)
     r, m = run.outcome.result, run.metrics
     assert r.ok, r.reason
+    assert run.outcome.verdict.code is Exit.OK, run.outcome.verdict.line(name, run.outcome.log_dir)
     assert str(r.phase) == "done" and r.arrived and not r.drops
     hold = next(e for e in run.events if e["kind"] == "phase" and e["phase"] == "hold")
     assert hold["formed"] is True, "the hold began on formation_timeout, unformed"

@@ -150,6 +150,7 @@
       case 'operator': return `operator: ${e.action} all${then(e.then)}` + (e.error ? ` (${e.error})` : '');
       case 'envelope': return envelopeText(e);
       case 'unknown_system': return `unknown system ${e.system_id} on ${e.link}, not flown (${e.messages} messages)`;
+      case 'outcome': return `outcome ${e.name} (exit ${e.code}): ${e.summary}`;
       default: return fieldsText(e, []);
     }
   }
