@@ -29,12 +29,12 @@ class PortsInUse(Exception):
 async def ensure_quiet(links: Sequence[Link], wait: float = PROBE_WAIT) -> None:
     """Raise :class:`PortsInUse` if any ``udpin`` link's port is held by another process
     or receives a datagram within ``wait`` wall seconds; other links are not probed."""
-    ports = [link.port for link in links if link.kind == "udpin"]
-    if not ports:
+    probed = {link.port: link for link in links if link.kind == "udpin"}  # shared: once
+    if not probed:
         return
     socks: list[socket.socket] = []
     try:
-        for link in (lk for lk in links if lk.kind == "udpin"):
+        for link in probed.values():
             socks.append(_bind(link))
         heard = await _first_datagram(socks, wait)
     finally:

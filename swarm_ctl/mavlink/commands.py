@@ -79,7 +79,7 @@ async def command_long(
     command: int,
     params: tuple[float, ...],
     timeout: float = retry.ANSWER_TIMEOUT,
-    retries: int = retry.TRIES - 1,
+    retries: int = retry.COMMAND_TRIES - 1,
     in_progress_timeout: float = 10.0,
 ) -> None:
     """Send a command to vehicle ``conn.index`` and wait for ACCEPTED.

@@ -87,7 +87,7 @@ async def _exchange(
 
 
 async def read_param(
-    conn: MavConnection, router: Mailbox, system_id: int, name: str, tries: int = retry.TRIES
+    conn: MavConnection, router: Mailbox, system_id: int, name: str, tries: int = retry.PARAM_TRIES
 ) -> tuple[float, int]:
     """(value, MAV_PARAM_TYPE) of parameter ``name``."""
     req = mavlink2.MAVLink_param_request_read_message(
@@ -106,7 +106,7 @@ async def set_param(
     system_id: int,
     name: str,
     value: float,
-    tries: int = retry.TRIES,
+    tries: int = retry.PARAM_TRIES,
 ) -> None:
     """Set ``name`` to ``value`` and check the vehicle's echo."""
     _, ptype = await read_param(conn, router, system_id, name, tries)

@@ -23,7 +23,7 @@ from swarm_ctl.mavlink.swarm import Swarm
 from tests.mavlink.conftest import HOME
 from tests.ports import free_base_port
 
-SPEED = 1.0  # eight ARM tries of 0.5 s wall each stay inside PX4's 10 s auto-disarm
+SPEED = 2.0
 ARM = mavlink2.MAV_CMD_COMPONENT_ARM_DISARM
 
 
@@ -71,11 +71,12 @@ async def test_an_arm_never_confirmed_is_undone_and_seen_undone(
     seen = cut_downlink_on_arm(stub, restore_on_disarm=True)
     notes: list[str] = []
     with pytest.raises(
-        bringup.BringUpError, match=f"no COMMAND_ACK after {retry.TRIES} tries"
+        bringup.BringUpError, match=f"no COMMAND_ACK after {retry.COMMAND_TRIES} tries"
     ) as info:
         await bringup.offboard_and_arm(swarm, 0, notes.append)
     assert info.value.armed is False  # disarmed, and the controller saw it
-    assert seen == ["arm"] * retry.TRIES + ["disarm"]  # every try of ARM, one DISARM answered
+    tries = retry.COMMAND_TRIES
+    assert seen == ["arm"] * tries + ["disarm"]  # every try of ARM, one DISARM answered
     assert not stub.vehicles[0].armed
     log = [entry.event for entry in stub.vehicles[0].log]
     assert any(e.startswith("armed") for e in log) and "disarmed (command)" in log
@@ -96,7 +97,8 @@ async def test_an_undo_that_cannot_be_confirmed_says_the_vehicle_may_be_armed(
     with pytest.raises(bringup.BringUpError) as info:
         await bringup.offboard_and_arm(swarm, 0, notes.append)
     assert info.value.armed is True
-    assert seen == ["arm"] * retry.TRIES + ["disarm"] * 2 * retry.TRIES  # two DISARMs, all tries
+    tries = retry.COMMAND_TRIES
+    assert seen == ["arm"] * tries + ["disarm"] * 2 * tries  # two DISARMs, every try
     assert not stub.vehicles[0].armed  # the ground truth: it did disarm
     assert notes == [
         "vehicle 7: may still be armed on the ground (its ARM was not acknowledged); "

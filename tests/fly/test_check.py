@@ -21,6 +21,7 @@ import pytest
 import yaml
 
 from swarm_ctl.cli import EXIT_NOT_READY
+from swarm_ctl.flight.outcome import Exit
 from tests.fly.conftest import ROOT, assert_only_questions, lean, next_base, sent_by_us, variant
 
 DEFAULT = ROOT / "missions" / "line_formation.yaml"
@@ -99,26 +100,33 @@ def test_all_ready_exits_0_with_the_table_and_touches_nothing(tmp_path: Path) ->
     assert {m.param_id for m in reads} == {"MPC_XY_VEL_MAX", "MPC_ACC_HOR_MAX"}
 
 
-def test_low_battery_and_a_start_outside_the_geofence(tmp_path: Path) -> None:
-    """Vehicle 3 boots with 30 % (the mission wants 80 %), vehicle 5 starts outside the
-    fence: both NOT READY with their reasons, the rest READY, exit 3."""
-    starts = [(0.0, 0.0), (10.0, 0.0), (20.0, 0.0), (30.0, 0.0), (-20.0, 0.0)]
+def test_low_battery_is_not_ready_and_a_start_outside_the_geofence_no_mission(
+    tmp_path: Path,
+) -> None:
+    """Vehicle 3 boots with 30 % (the mission wants 80 %): NOT READY with its reason, the
+    rest READY, exit 3. A start outside the fence is the mission's own contradiction:
+    refused when the file is read (exit 2, one line), before any vehicle is asked."""
+    starts = [(0.0, 0.0), (10.0, 0.0), (20.0, 0.0), (30.0, 0.0), (-5.0, 0.0)]
     fence = [[-10.0, -10.0], [300.0, -10.0], [300.0, 200.0], [-10.0, 200.0]]
     mission = listed(DEFAULT, tmp_path / "m.yaml", starts, geofence={"polygon": fence})
     log = tmp_path / "log"
     run = check(mission, log, "--sitl-speed", "5", "--sitl-arg=--battery-charge=3=0.3")
     assert run.returncode == EXIT_NOT_READY, run.stderr
     table = rows(run.stdout)
-    for vid in (1, 2, 4):
+    for vid in (1, 2, 4, 5):
         assert table[vid].endswith("  READY"), table[vid]
     assert table[3].endswith("NOT READY: battery 30% below flight.min_battery 80%")
-    assert table[5].endswith(
-        "NOT READY: start (-20, 0) is outside flight.geofence.polygon; "
-        "stands at (-20.0, 0.0), outside flight.geofence.polygon"
-    )
-    assert "mission line_formation: NOT READY, 3 of 5 vehicles ready" in run.stderr
+    assert "mission line_formation: NOT READY, 4 of 5 vehicles ready" in run.stderr
     assert_untouched(json.loads((log / "stub_report.json").read_text()))
     assert_only_questions(log / "flight.tlog")
+    starts[4] = (-20.0, 0.0)
+    outside = listed(DEFAULT, tmp_path / "out.yaml", starts, geofence={"polygon": fence})
+    run = check(outside, tmp_path / "log2")
+    assert run.returncode == Exit.BAD_INPUT and "Traceback" not in run.stderr
+    assert run.stderr.strip().splitlines() == [
+        f"{outside}: vehicles.list[4].start: vehicle 5 starts outside flight.geofence.polygon"
+    ]
+    assert not (tmp_path / "log2").exists()
 
 
 def test_real_links_a_missing_vehicle_and_one_standing_elsewhere(tmp_path: Path) -> None:
@@ -166,20 +174,20 @@ def test_real_links_a_missing_vehicle_and_one_standing_elsewhere(tmp_path: Path)
 
 
 def test_fly_refuses_a_swarm_not_ready_before_arming_anything(tmp_path: Path) -> None:
-    """min_vehicles 5 and vehicle 3 at 30 %: fly prints the table and one line, exits 3,
+    """min_vehicles 5 and vehicle 3 at 30 %: fly prints the table and one line, exits 9,
     and nothing was armed, switched or streamed to. The parameter the mission sets
     (different on the vehicles) is no reason to refuse: fly would set it after the check."""
     mission = lean(DEFAULT, tmp_path / "m.yaml", min_vehicles=5, px4_params={"MPC_XY_VEL_MAX": 9.5})
     log = tmp_path / "log"
     args = ["fly", str(mission), "--log", str(log), "--base-port", str(next_base(5))]
     run = swarm_ctl(*args, "--sitl-speed", "5", "--sitl-arg=--battery-charge=3=0.3", "--no-live")
-    assert run.returncode == EXIT_NOT_READY, run.stderr
+    assert run.returncode == Exit.NOT_STARTED, run.stderr
     assert "Traceback" not in run.stderr
     table = rows(run.stderr)
     assert [vid for vid, line in table.items() if line.endswith("  READY")] == [1, 2, 4, 5]
     assert table[3].endswith("NOT READY: battery 30% below flight.min_battery 80%")
     assert (
-        "mission line_formation: NOT READY, nothing armed: only 4 of 5 vehicles ready, "
+        "mission line_formation: not started: only 4 of 5 vehicles ready, "
         "mission needs 5: vehicle 3: not ready: battery 30% below flight.min_battery 80%"
     ) in run.stderr
     assert_untouched(json.loads((log / "stub_report.json").read_text()))
@@ -215,6 +223,7 @@ def test_ctrl_c_during_the_check_stops_at_once(tmp_path: Path, command: str) -> 
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert time.monotonic() - sent < 10.0  # not the 30 s the check would have waited
-    assert proc.returncode == 1 and b"stopped by operator" in err, err
+    stopped = 1 if command == "check" else Exit.NOT_STARTED  # fly: nothing took off
+    assert proc.returncode == stopped and b"stopped by operator" in err, err
     assert b"Traceback" not in err
     assert_untouched(json.loads((log / "stub_report.json").read_text()), killed=(3,))

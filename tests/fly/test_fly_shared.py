@@ -35,9 +35,13 @@ def events(log: Path) -> list[dict[str, Any]]:
     return [json.loads(line) for line in (log / "events.jsonl").read_text().splitlines()]
 
 
-async def _intrude(peer: ScriptedPeer, port: int) -> None:
-    """A PX4-looking system 42 on the shared port: HEARTBEAT and a position, 20 Hz."""
+async def _intrude(peer: ScriptedPeer, port: int, log: Path) -> None:
+    """A PX4-looking system 42 on the shared port: HEARTBEAT and a position, 20 Hz, from
+    the moment the flight has opened its log (fly's port probe before it would refuse a
+    port somebody already sends to, which is another test's business)."""
     addr = ("127.0.0.1", port)
+    while not (log / "flight.tlog").exists():
+        await asyncio.sleep(0.05)  # the flight runs in this event loop: nothing to await
     while True:
         peer.send(px4_heartbeat(), addr)
         peer.send(mavlink2.MAVLink_local_position_ned_message(0, 50.0, 50.0, -9.0, 0, 0, 0), addr)
@@ -46,7 +50,7 @@ async def _intrude(peer: ScriptedPeer, port: int) -> None:
 
 async def _fly_with_intruder(path: Path, log: Path, port: int) -> tuple[FlyOutcome, ScriptedPeer]:
     intruder = await open_peer(system_id=INTRUDER)
-    task = asyncio.create_task(_intrude(intruder, port))
+    task = asyncio.create_task(_intrude(intruder, port, log))
     try:
         outcome = await fly_file(path, log, speed=5.0, sitl="stub")
     finally:
