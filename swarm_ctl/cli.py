@@ -189,9 +189,10 @@ def _dashboard(
 @click.option(
     "--sitl-speed",
     type=click.FloatRange(min=0.1, max=100.0),
-    default=1.0,
-    show_default=True,
-    help="Run the bundled stub this many times faster than real time.",
+    default=None,
+    help="Run the bundled stub (or PX4 SITL) this many times faster than real time "
+    "[default: 1]. With the mission's links: the clock rate the vehicles must show "
+    "(default: whatever rate they agree on).",
 )
 @click.option(
     "--base-port", type=click.IntRange(1024, 65000), default=SITL_BASE_PORT, show_default=True
@@ -221,7 +222,7 @@ def _dashboard(
 def fly(
     mission: str,
     log_dir: str | None,
-    sitl_speed: float,
+    sitl_speed: float | None,
     base_port: int,
     stub_args: tuple[str, ...],
     sitl: str,

@@ -1,10 +1,13 @@
 """The vehicles' time, as the controller keeps it.
 
-Against real aircraft the vehicles' clock runs at wall speed. Against the bundled stub
-run ``S`` times faster than real time, every timeout, control period and hold time
-must shrink by ``S`` too, or results would depend on ``S``. All flight code therefore
-reads and sleeps on a :class:`VehicleClock`, never on ``time`` or ``asyncio.sleep``
-directly.
+Against real aircraft the vehicles' clock runs at wall speed. Against a simulator run
+``S`` times faster than real time (the bundled stub at ``--speed S``, PX4 SITL with
+``PX4_SIM_SPEED_FACTOR``), every timeout, control period and hold time must shrink by
+``S`` too, or results would depend on ``S``. All flight code therefore reads and sleeps
+on a :class:`VehicleClock`, never on ``time`` or ``asyncio.sleep`` directly. Its speed
+is what the vehicles' own timestamps say (``fly`` measures it before arming and follows
+it in flight, :mod:`swarm_ctl.flight.timebase`), so it can change: :meth:`VehicleClock.set_speed`
+keeps the time continuous and changes only its rate from then on.
 """
 
 from __future__ import annotations
@@ -29,6 +32,12 @@ async def sleep_after_poll(wall_seconds: float) -> None:
     await done
 
 
+def _positive(speed: float) -> float:
+    if not speed > 0:  # NaN too
+        raise ValueError("clock speed must be positive")
+    return float(speed)
+
+
 def _resolve(future: asyncio.Future[None]) -> None:
     if not future.done():  # cancelled meanwhile
         future.set_result(None)
@@ -38,14 +47,25 @@ class VehicleClock:
     """Monotonic vehicle time in seconds since the clock was made, ``speed`` × wall."""
 
     def __init__(self, speed: float = 1.0) -> None:
-        if speed <= 0:
-            raise ValueError("clock speed must be positive")
-        self.speed = speed
+        self.speed = _positive(speed)
         self._t0 = time.monotonic()
+        self._base = 0.0  # vehicle seconds at wall time _t0
 
     def now(self) -> float:
         """Vehicle seconds since start."""
-        return (time.monotonic() - self._t0) * self.speed
+        return self._base + (time.monotonic() - self._t0) * self.speed
+
+    def set_speed(self, speed: float) -> float:
+        """Run at ``speed`` from now on; returns the vehicle time of the change.
+
+        Time stays continuous (no jump) and monotonic. A sleep already under way keeps
+        the wall length it was given; everything scheduled later uses the new rate.
+        """
+        wall = time.monotonic()
+        self._base += (wall - self._t0) * self.speed
+        self._t0 = wall
+        self.speed = _positive(speed)
+        return self._base
 
     def wall(self, vehicle_seconds: float) -> float:
         """Wall seconds that ``vehicle_seconds`` take."""

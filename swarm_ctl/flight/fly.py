@@ -26,6 +26,7 @@ from swarm_ctl.flight.px4_sitl import Px4Error, Px4Sitl, find_bundle, px4_links
 from swarm_ctl.flight.relay import EventRelay
 from swarm_ctl.flight.sequence import Flight
 from swarm_ctl.flight.signals import stop_on_signals
+from swarm_ctl.flight.timebase import Expected
 from swarm_ctl.mavlink.links import SITL_BASE_PORT, Link, default_link, parse_link
 from swarm_ctl.mavlink.swarm import Swarm
 from swarm_ctl.mission import Mission
@@ -42,7 +43,9 @@ class FlyOptions:
     """Command-line choices for one flight."""
 
     log_dir: Path
-    sitl_speed: float = 1.0
+    #: the bundled stub's or PX4 SITL's speed (default 1); with the mission's links, the
+    #: clock rate the vehicles must be measured at (default: whatever they agree on)
+    sitl_speed: float | None = None
     base_port: int = 14540
     stub_args: list[str] = field(default_factory=list)
     #: what flies a mission that names no links: the bundled stub, or real PX4 SITL
@@ -76,26 +79,42 @@ def _links(mission: Mission, base_port: int) -> list[Link]:
     return [default_link(i, base_port) for i in range(mission.vehicles.n)]
 
 
+def expected_rate(speed: float | None) -> Expected | None:
+    """The clock rate ``--sitl-speed`` names, if any: the flight checks it is met."""
+    if speed is None:
+        return None
+    return Expected(speed, f"--sitl-speed {speed:g}")
+
+
 @contextlib.asynccontextmanager
 async def _vehicles(
     mission: Mission, opts: FlyOptions, px4: Px4Sitl | None
-) -> AsyncIterator[tuple[list[Link], VehicleClock, EmbeddedStub | None]]:
-    """Real links at wall speed, PX4 SITL in real time, or the stub at ``sitl_speed``."""
+) -> AsyncIterator[tuple[list[Link], EmbeddedStub | None]]:
+    """The mission's links, PX4 SITL's, or the bundled stub's at ``sitl_speed``."""
     if mission.links()[0] is not None:
-        yield _links(mission, opts.base_port), VehicleClock(1.0), None
+        yield _links(mission, opts.base_port), None
         return
     if px4 is not None:
         async with px4:
-            yield px4_links(mission), VehicleClock(1.0), None
+            yield px4_links(mission), None
         return
+    speed = opts.sitl_speed or 1.0
     stub = EmbeddedStub(
         mission,
         opts.log_dir,
-        StubOptions(speed=opts.sitl_speed, base_port=opts.base_port, extra_args=opts.stub_args),
+        StubOptions(speed=speed, base_port=opts.base_port, extra_args=opts.stub_args),
     )
     links = _links(mission, opts.base_port)
     async with stub:
-        yield links, VehicleClock(opts.sitl_speed), stub
+        yield links, stub
+
+
+def _expected(mission: Mission, opts: FlyOptions) -> Expected | None:
+    """The rate the vehicles' clocks must show: the simulator's we start (1 unless
+    ``--sitl-speed``), or what ``--sitl-speed`` says of the mission's own links."""
+    if mission.links()[0] is not None or opts.sitl_speed is not None:
+        return expected_rate(opts.sitl_speed)
+    return Expected(1.0, "--sitl-speed 1 (the default)")
 
 
 def _px4(mission: Mission, opts: FlyOptions) -> Px4Sitl | None:
@@ -105,11 +124,9 @@ def _px4(mission: Mission, opts: FlyOptions) -> Px4Sitl | None:
         return None
     if opts.base_port != SITL_BASE_PORT:
         raise Px4Error(f"PX4 SITL's ports are fixed: --base-port must be {SITL_BASE_PORT}")
-    if opts.sitl_speed != 1.0:
-        raise Px4Error("PX4 SITL runs in real time here: --sitl-speed must be 1 with --sitl px4")
     if opts.stub_args:
         raise Px4Error("--sitl-arg is the bundled stub's fault injection: not with --sitl px4")
-    return Px4Sitl(mission, opts.log_dir, find_bundle(opts.px4_bundle))
+    return Px4Sitl(mission, opts.log_dir, find_bundle(opts.px4_bundle), opts.sitl_speed or 1.0)
 
 
 async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutcome:
@@ -127,7 +144,10 @@ async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutc
     stub: EmbeddedStub | None = None
     async with running(viewers):
         with stop_on_signals(stop), _frozen_heap(), FlightLog(opts.log_dir, mission_path) as log:
-            async with _vehicles(mission, opts, px4) as (links, clock, stub):
+            async with _vehicles(mission, opts, px4) as (links, stub):
+                # the clock starts at the rate expected and moves to the one measured
+                expected = _expected(mission, opts)
+                clock = VehicleClock(expected.rate if expected is not None else 1.0)
                 home = (mission.home.lat, mission.home.lon, mission.home.alt)
                 swarm = Swarm(
                     ids,
@@ -140,7 +160,7 @@ async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutc
                 )
                 await swarm.open()
                 try:
-                    flight = Flight(mission, swarm, log, viewers, stop)
+                    flight = Flight(mission, swarm, log, viewers, stop, expected)
                     if opts.operator is not None:
                         opts.operator.target = flight
                     if opts.relay is not None:

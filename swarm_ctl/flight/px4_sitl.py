@@ -3,7 +3,8 @@
 The backend beside :mod:`swarm_ctl.flight.embedded_stub` for ``fly --sitl px4``: it unpacks
 a PX4 SITL bundle (``px4_sitl_sih.tar.gz``: PX4 built for SITL, ``bin/px4`` and ``etc/``) once
 into ``<log>/px4/dist``, runs instance i in ``<log>/px4/instance_i`` with its home at the
-vehicle's mission start position, and stops every instance at the end (SIGTERM, then
+vehicle's mission start position and ``PX4_SIM_SPEED_FACTOR`` the flight's ``--sitl-speed``
+(SIH honours it, in lockstep), and stops every instance at the end (SIGTERM, then
 SIGKILL), so their ULogs stay in the flight log (``<log>/px4/instance_i/log/``).
 """
 
@@ -83,10 +84,13 @@ def _die_with_parent() -> None:
 class Px4Sitl:
     """Async context manager running one PX4 SIH instance per mission vehicle."""
 
-    def __init__(self, mission: Mission, log_dir: Path, bundle: Path) -> None:
+    def __init__(self, mission: Mission, log_dir: Path, bundle: Path, speed: float = 1.0) -> None:
         check_mission(mission)
         self.mission = mission
         self.bundle = bundle
+        #: PX4_SIM_SPEED_FACTOR: SIH's lockstep loop runs PX4's clock this many times
+        #: faster than the wall (simulator_sih/sih.cpp; it reaches a little less)
+        self.speed = speed
         self.workdir = log_dir / "px4"
         self.procs: list[asyncio.subprocess.Process] = []
 
@@ -113,6 +117,7 @@ class Px4Sitl:
             "PX4_HOME_LAT": f"{home[0]:.9f}",
             "PX4_HOME_LON": f"{home[1]:.9f}",
             "PX4_HOME_ALT": f"{home[2]:.3f}",
+            "PX4_SIM_SPEED_FACTOR": f"{self.speed:g}",
         }
         with open(d / "out.log", "wb") as out, open(d / "err.log", "wb") as err:
             proc = await asyncio.create_subprocess_exec(

@@ -11,12 +11,13 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
+import time
 from collections.abc import Sequence
 
 import numpy as np
 
 from swarm_ctl.clock import Ticker
-from swarm_ctl.flight import actions, bringup
+from swarm_ctl.flight import actions, bringup, timebase
 from swarm_ctl.flight.journal import FlightLogLike, FlightResult, Journal, Phase
 from swarm_ctl.flight.operator import OPERATOR_ACTIONS
 from swarm_ctl.flight.tick import FormationTick, TickResult, altitude_rate, climbed, position_hold
@@ -60,8 +61,10 @@ class Flight:
         log: FlightLogLike,
         viewers: Sequence[Viewer] = (),
         stop: asyncio.Event | None = None,
+        expected_rate: timebase.Expected | None = None,
     ) -> None:
         self.mission = mission
+        self.expected_rate = expected_rate  # a clock rate the operator named
         self.settings = mission.flight
         self.swarm = swarm
         self.fleet = swarm.fleet
@@ -96,8 +99,10 @@ class Flight:
 
     async def run(self) -> FlightResult:
         monitor = asyncio.create_task(self._monitor(), name="monitor")
+        follower: asyncio.Task[None] | None = None
         try:
             await self._preflight()
+            follower = asyncio.create_task(self._follow_clock(), name="clock-follower")
             await self._arm()
             await self._airborne()
             await self._finish(self.settings.end_action)
@@ -116,9 +121,11 @@ class Flight:
             await self._abort_flying(f"internal error: {exc!r}")
             raise
         finally:
-            monitor.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await monitor
+            for task in (monitor, follower):
+                if task is not None:
+                    task.cancel()
+                    with contextlib.suppress(asyncio.CancelledError):
+                        await task
             self.result.phase = self.phase
             self.result.t_end = self.clock.now()
             self._publish_snapshot()
@@ -151,11 +158,12 @@ class Flight:
         return f"{action} all: every flying vehicle goes to {then}"
 
     async def _preflight(self) -> None:
-        """Links, identities, stream rates and health of every vehicle.
+        """Links, identities, stream rates, health and clock rate of every vehicle.
 
-        A wrong or duplicate system id is a configuration error and stops the mission
-        before anything arms. A vehicle that is silent or never gets ready is left on
-        the ground (``refusal``) and the mission goes on if enough others are ready.
+        A wrong or duplicate system id, or clocks that cannot share one time base, is a
+        configuration error and stops the mission before anything arms. A vehicle that
+        is silent or never gets ready is left on the ground (``refusal``) and the
+        mission goes on if enough others are ready.
         """
         self._set_phase(Phase.CONNECT)
         # the kernels must be loaded before the 20 Hz loop needs them (``fly`` did it
@@ -182,6 +190,49 @@ class Flight:
         self._exclude(failures)
         self.ready = np.array([i not in failures for i in rows])
         self._require(int(self.ready.sum()), "ready", failures)
+        await self._time_base(failures)
+
+    async def _time_base(self, failures: dict[int, BaseException]) -> None:
+        """Measure the ready vehicles' clock rate and run the clock at it (or refuse)."""
+        rows = [int(i) for i in np.flatnonzero(self.ready)]
+        rates = await timebase.measure(self.fleet.stamps, rows)
+        usable = rates.usable(timebase.MIN_SPAN, timebase.MIN_PAIRS)
+        untimed: dict[int, BaseException] = {
+            i: bringup.BringUpError(
+                self.swarm.vehicle_ids[i],
+                f"too few LOCAL_POSITION_NED to time its clock ({int(rates.pairs[i])} sample "
+                f"pairs over {rates.span[i]:.1f} s, {timebase.MIN_PAIRS} over "
+                f"{timebase.MIN_SPAN:g} s needed)",
+            )
+            for i in rows
+            if not usable[i]
+        }
+        self._exclude(untimed)
+        failures |= untimed
+        self.ready[list(untimed)] = False
+        self._require(int(self.ready.sum()), "ready", failures)
+        timed = np.flatnonzero(self.ready)
+        ids = [self.swarm.vehicle_ids[i] for i in timed]
+        try:
+            base = timebase.settle(rates.rate[timed], rates.sigma[timed], ids, self.expected_rate)
+        except timebase.ClockError as exc:
+            self.journal.event("refusal", message=str(exc))
+            raise PreflightError(str(exc)) from None
+        previous = self.clock.speed
+        self.clock.set_speed(base.speed)
+        self.journal.event("clock_rate", **base.fields(), previous=previous, reason="bring-up")
+        self.journal.message = f"the vehicles' clock runs at {timebase.rate_text(base.speed)}"
+
+    async def _follow_clock(self) -> None:
+        """Keep the clock on the vehicles' rate in flight (see :class:`timebase.Follower`)."""
+        follower = timebase.Follower(self.clock, self.fleet.stamps, self.swarm.vehicle_ids)
+        while True:
+            await asyncio.sleep(timebase.FOLLOW_PERIOD)  # a measuring cadence: wall time
+            for kind, fields in follower.check(time.monotonic(), self.ready):
+                self.journal.event(kind, **fields)
+                self.journal.message = fields.get("message") or (
+                    f"the vehicles' clock now runs at {timebase.rate_text(fields['speed'])}"
+                )
 
     async def _ready(self, i: int) -> None:
         """Stream rates, PX4 parameters, limit checks and health of vehicle row ``i``."""

@@ -10,6 +10,7 @@ each vehicle's own local frame is placed in the mission frame: ``docs/frames.md`
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
@@ -18,6 +19,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.mavlink import px4_modes
+from swarm_ctl.mavlink.clock_rate import StampLog
 from swarm_ctl.mavlink.geo import MapProjection, origin_from_home, to_reference
 
 FloatArray = np.ndarray[Any, np.dtype[np.float64]]
@@ -89,6 +91,8 @@ class FleetState:
     rtt: FloatArray = field(init=False)  # TIMESYNC round trip, vehicle seconds
     texts: list[deque[tuple[float, int, str]]] = field(init=False)
     foreign: list[set[int]] = field(init=False)  # other system ids heard on each link
+    #: (wall arrival, time_boot_ms) samples: how fast each vehicle's clock runs
+    stamps: StampLog = field(init=False)
     projection: MapProjection = field(init=False)  # PX4's, around the mission home
     _turn: FloatArray = field(init=False, repr=False)  # (N, 2) cos γ, sin γ
     _origin_key: list[tuple[float, ...] | None] = field(init=False, repr=False)
@@ -124,6 +128,7 @@ class FleetState:
         self.rtt = _nan(n)
         self.texts = [deque(maxlen=20) for _ in range(n)]
         self.foreign = [set() for _ in range(n)]
+        self.stamps = StampLog(n)
 
     # -- the reducer -------------------------------------------------------------------
 
@@ -165,6 +170,7 @@ class FleetState:
         self.local_vel[i] = (msg.vx, msg.vy, msg.vz)
         self.local_heard[i] = now
         self.boot_s[i] = msg.time_boot_ms / 1000.0
+        self.stamps.add(i, time.monotonic(), self.boot_s[i])
 
     def _home(self, i: int, msg: Any, now: float) -> None:
         if self.origin_source[i] == ORIGIN_REPORTED:

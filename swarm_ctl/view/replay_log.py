@@ -2,16 +2,20 @@
 on the vehicles' clock.
 
 Time base. Log time is the controller's vehicle clock (:class:`swarm_ctl.clock.VehicleClock`:
-0 when ``fly`` opened the links, then ``sitl_speed`` × wall seconds), the clock of the
-events' ``t`` and of ``trajectory.csv``. Events keep their ``t``. Tlog stamps are wall
-µs, so they are mapped: every TIMESYNC request we sent carries the vehicle clock
-(``ts1``, ns) and was stamped on the wall clock as it went out, and a least-squares line
-through these (wall, vehicle) pairs is the rule, ``t = speed·(wall − wall₀) + offset``
-(``speed`` is the stub's speed, 1 against real aircraft; residual under 1 ms). A log
-with fewer than two requests (cut in its first second) uses the events' (``wall``,
-``t``) pairs instead, ms-resolution; with fewer than two of those, speed 1 through the
-one anchor there is (or the first packet at 0). File order is the order things
-happened, so packet times are made non-decreasing along the file.
+0 when ``fly`` opened the links, then the vehicles' clock rate × wall seconds), the clock
+of the events' ``t`` and of ``trajectory.csv``. Events keep their ``t``. Tlog stamps are
+wall µs, so they are mapped: every TIMESYNC request we sent carries the vehicle clock
+(``ts1``, ns) and was stamped on the wall clock as it went out. The clock's rate is
+constant between its ``clock_rate`` events (measured before arming, moved in flight
+only when the vehicles' rate drifts; each says at which ``t`` the rate changed, from
+``previous`` to ``speed``), so the rule is one line per stretch, ``t = speed·(wall −
+wall₀) + offset``, a least-squares line through the stretch's (wall, vehicle) pairs
+(residual under 1 ms), or, for a stretch with fewer than two, a line of the event's speed
+through its one pair or on from the stretch before. A log with fewer than two requests
+(cut in its first second) uses the events' (``wall``, ``t``) pairs instead,
+ms-resolution; with fewer than two of those, speed 1 through the one anchor there is (or
+the first packet at 0). File order is the order things happened, so packet times are
+made non-decreasing along the file.
 
 Any problem with the directory is a :class:`ReplayError`: one line naming the file.
 """
@@ -55,18 +59,28 @@ class LogEvent:
 
 @dataclass(frozen=True)
 class ClockFit:
-    """``vehicle = speed·(wall − wall0) + offset``: the log's wall stamps on log time."""
+    """The log's wall stamps on log time: ``vehicle = speeds[k]·(wall − wall0) +
+    offsets[k]`` in stretch k, which begins at wall stamp ``starts[k]`` (the first at
+    −∞): one stretch per rate the controller's clock ran at."""
 
     wall0: float
-    speed: float
-    offset: float
-    anchors: int  # (wall, vehicle) pairs the line was fitted to
+    speeds: tuple[float, ...]
+    offsets: tuple[float, ...]
+    starts: tuple[float, ...]
+    anchors: int  # (wall, vehicle) pairs the lines were fitted to
     source: str  # "timesync", "events" or "none"
     residual: float  # largest |fit − anchor|, vehicle seconds
 
+    @property
+    def speed(self) -> float:
+        """The rate of the last stretch: what the flight ran at after bring-up."""
+        return self.speeds[-1]
+
     def vehicle(self, wall: FloatArray) -> FloatArray:
         """Vehicle seconds of wall stamps (s since the epoch)."""
-        return self.speed * (np.asarray(wall, dtype=float) - self.wall0) + self.offset
+        w = np.asarray(wall, dtype=float)
+        k = np.searchsorted(np.asarray(self.starts), w, side="right") - 1
+        return np.asarray(self.speeds)[k] * (w - self.wall0) + np.asarray(self.offsets)[k]
 
 
 @dataclass(frozen=True)
@@ -195,29 +209,93 @@ def fit_clock(tlog: Tlog, events: tuple[LogEvent, ...]) -> ClockFit:
     pairs = np.array([(e.wall, e.t) for e in events if math.isfinite(e.wall)]).reshape(-1, 2)
     if len(wall) < 2 and len(pairs) >= 2:
         wall, vehicle, source = pairs[:, 0], pairs[:, 1], "events"
-    wall0 = float(tlog.wall[0])
-    speed, offset = 1.0, 0.0
-    if len(wall) >= 2 and np.ptp(wall) > 0:
-        speed, offset = (float(c) for c in np.polyfit(wall - wall0, vehicle, 1))
-    elif len(wall):
-        offset = float(vehicle[0] - (wall[0] - wall0))
-    else:
+    if not len(wall):
         source = "none"
-    fit = ClockFit(wall0, speed, offset, len(wall), source, math.nan)
+    wall0 = float(tlog.wall[0])
+    breaks, speeds = _rate_changes(events)
+    stretch = np.searchsorted(breaks, vehicle, side="right")
+    fitted = [
+        _line(wall[stretch == k] - wall0, vehicle[stretch == k], known)
+        for k, known in enumerate(speeds)
+    ]
+    lines = _continued(fitted, breaks, speeds)
+    starts = [-math.inf] + [
+        wall0 + (t - line[1]) / line[0] for t, line in zip(breaks, lines[:-1], strict=True)
+    ]
+    fit = ClockFit(
+        wall0,
+        tuple(line[0] for line in lines),
+        tuple(line[1] for line in lines),
+        tuple(np.maximum.accumulate(starts).tolist()),
+        len(wall),
+        source,
+        math.nan,
+    )
     if not len(wall):
         return fit
     return replace(fit, residual=float(np.abs(fit.vehicle(wall) - vehicle).max()))
 
 
+def _rate_changes(events: tuple[LogEvent, ...]) -> tuple[FloatArray, list[float]]:
+    """Log times where the controller's clock changed rate, and the rate of each stretch
+    they bound (the first stretch's: the first change's ``previous``, else 1)."""
+    changes = [
+        (e.t, float(e.fields["previous"]), float(e.fields["speed"]))
+        for e in events
+        if e.kind == "clock_rate"
+        and isinstance(e.fields.get("previous"), int | float)
+        and isinstance(e.fields.get("speed"), int | float)
+        and e.fields["speed"] != e.fields["previous"]
+        and e.fields["speed"] > 0
+    ]
+    speeds = [changes[0][1] if changes else 1.0] + [speed for _, _, speed in changes]
+    return np.array([t for t, _, _ in changes], dtype=float), speeds
+
+
+def _line(w: FloatArray, v: FloatArray, speed: float) -> tuple[float, float] | None:
+    """(speed, offset) through these anchors: least squares with two or more, the known
+    ``speed`` through one, unknown (None) with none."""
+    if len(w) >= 2 and np.ptp(w) > 0:
+        slope, offset = np.polyfit(w, v, 1)
+        return float(slope), float(offset)
+    if len(w):
+        return speed, float(v[0] - speed * w[0])
+    return None
+
+
+def _continued(
+    lines: list[tuple[float, float] | None], breaks: FloatArray, speeds: list[float]
+) -> list[tuple[float, float]]:
+    """Every stretch's line; one without anchors goes on from its neighbour at the time
+    they meet (the one before, else the one after), at its own speed; none at all:
+    speed 1 through (wall0, 0)."""
+    out = list(lines)
+    for k in range(1, len(out)):
+        prev = out[k - 1]
+        if out[k] is None and prev is not None:
+            w = (breaks[k - 1] - prev[1]) / prev[0]
+            out[k] = (speeds[k], float(breaks[k - 1] - speeds[k] * w))
+    for k in range(len(out) - 2, -1, -1):
+        after = out[k + 1]
+        if out[k] is None and after is not None:
+            w = (breaks[k] - after[1]) / after[0]
+            out[k] = (speeds[k], float(breaks[k] - speeds[k] * w))
+    return [line if line is not None else (1.0, 0.0) for line in out]
+
+
 def _timesync_anchors(tlog: Tlog) -> tuple[FloatArray, FloatArray]:
-    """(wall, vehicle) of every TIMESYNC request we sent (tc1 = 0, ts1 = our clock)."""
+    """(wall, vehicle) of every TIMESYNC request we sent (tc1 = 0, ts1 = our clock), one
+    per request: the copies of one request sent on every link carry one ``ts1``, and the
+    first copy's stamp is the closest to it."""
     ours = np.flatnonzero(
         (tlog.system == GCS_SYSTEM_ID) & (tlog.msgid == mavlink2.MAVLINK_MSG_ID_TIMESYNC)
     )
     pairs = []
+    seen: set[int] = set()
     for k in ours:
         msg = tlog.decode(int(k))
-        if msg is not None and msg.tc1 == 0 and msg.ts1 > 0:
+        if msg is not None and msg.tc1 == 0 and msg.ts1 > 0 and msg.ts1 not in seen:
+            seen.add(msg.ts1)
             pairs.append((float(tlog.wall[k]), msg.ts1 / 1e9))
     table = np.array(pairs, dtype=float).reshape(-1, 2)
     return table[:, 0], table[:, 1]

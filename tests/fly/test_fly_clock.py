@@ -1,0 +1,235 @@
+"""Vehicles whose clock runs faster than the wall, flown over the mission's own links.
+
+A separately started ``sitl-stub --speed S`` is to the controller what PX4 SITL with
+PX4_SIM_SPEED_FACTOR is: vehicles whose time runs S times the wall and which say so
+only through their timestamps. The controller must find S before arming and fly in the
+vehicles' time (20 control ticks a second of theirs, not of the wall), refuse vehicles
+whose clocks disagree or miss a named speed, and follow a rate that changes in flight.
+The judges are the stubs' ground truth and the vehicles' own stamps in the tlog, not
+the controller's clock.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import signal
+import subprocess
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+from pymavlink import mavutil
+
+from sitl_stub.mission_file import load as load_stub_mission
+from sitl_stub.server import Stub, StubConfig
+from swarm_ctl.flight.embedded_stub import resolved_mission
+from swarm_ctl.flight.fly import FlyOptions, FlyOutcome, fly
+from swarm_ctl.mavlink.gcs import GCS_SYSTEM_ID
+from swarm_ctl.mission import load_mission
+from swarm_ctl.view.replay_log import LogEvent, read_events, read_log
+from tests.fly.conftest import LEAN_RATES, ROOT, next_base
+
+DEFAULT = ROOT / "missions" / "line_formation.yaml"
+CONTROL_RATE = 20.0  # the default mission's flight.control_rate
+
+
+def linked_mission(tmp: Path, base: int, n: int = 5, **flight: Any) -> Path:
+    """The default mission's first ``n`` vehicles at their usual starts, vehicle k on
+    its own link ``udpin://0.0.0.0:base+k`` (we listen, the stub sends)."""
+    data = yaml.safe_load(DEFAULT.read_text())
+    starts = load_mission(DEFAULT).start_positions()[:n]
+    data["vehicles"] = {
+        "list": [
+            {"id": k + 1, "start": [float(x), float(y)], "link": f"udpin://0.0.0.0:{base + k}"}
+            for k, (x, y) in enumerate(starts)
+        ]
+    }
+    data["flight"] = {**data["flight"], "connect_timeout": 10.0, **flight}
+    path = tmp / "linked.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def stub_vehicles(path: Path, rows: list[int]) -> dict[str, Any]:
+    """The stub's mission file for these rows of a linked mission (ids and starts)."""
+    full = resolved_mission(load_mission(path))
+    full["vehicles"]["list"] = [full["vehicles"]["list"][k] for k in rows]
+    return full
+
+
+@contextmanager
+def stub_process(
+    tmp: Path, name: str, mission: dict[str, Any], base: int, speed: float
+) -> Iterator[Path]:
+    """``sitl-stub --mission M --base-port B --speed S`` in its own process, started as a
+    user starts it; yields where its ground-truth report is once it has stopped."""
+    (tmp / f"{name}.yaml").write_text(yaml.safe_dump(mission, sort_keys=False))
+    report = tmp / f"{name}_report.json"
+    cmd = [sys.executable, "-m", "sitl_stub", "--mission", str(tmp / f"{name}.yaml")]
+    cmd += ["--base-port", str(base), "--speed", f"{speed:g}", "--report", str(report)]
+    with open(tmp / f"{name}.err", "wb") as err:
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err)
+    try:
+        assert proc.stdout is not None
+        assert b"vehicles up" in proc.stdout.readline(), (tmp / f"{name}.err").read_text()
+        yield report
+    finally:
+        proc.send_signal(signal.SIGTERM)  # the stub writes its report and exits
+        proc.wait(20)
+
+
+async def fly_links(path: Path, log: Path, speed: float | None = None) -> FlyOutcome:
+    return await fly(
+        load_mission(path), path, FlyOptions(log_dir=log, sitl_speed=speed, live=False)
+    )
+
+
+def logged(log: Path, kind: str) -> list[LogEvent]:
+    return [e for e in read_events(log / "events.jsonl") if e.kind == kind]
+
+
+def phase_wall(log: Path, phase: str) -> float:
+    """Wall time (s since the epoch) at which the flight entered ``phase``."""
+    return next(e.wall for e in logged(log, "phase") if e.fields["phase"] == phase)
+
+
+def setpoints_per_vehicle_second(tlog: Path, system_id: int, w0: float, w1: float) -> float:
+    """Our setpoints to ``system_id`` per second of *its* clock between wall times w0
+    and w1: its LOCAL_POSITION_NED stamps (time_boot_ms) against the tlog's wall stamps
+    say how much of its time passed, whatever the controller's clock believed."""
+    walls, boots, sent = [], [], []
+    mlog = mavutil.mavlink_connection(str(tlog))
+    types = ["LOCAL_POSITION_NED", "SET_POSITION_TARGET_LOCAL_NED"]
+    while (msg := mlog.recv_match(type=types)) is not None:
+        if msg.get_type() == "LOCAL_POSITION_NED" and msg.get_srcSystem() == system_id:
+            walls.append(msg._timestamp)
+            boots.append(msg.time_boot_ms / 1000.0)
+        elif msg.get_srcSystem() == GCS_SYSTEM_ID and msg.target_system == system_id:
+            sent.append(msg._timestamp)
+    wall, boot, out = np.array(walls), np.array(boots), np.array(sent)
+    inside = (wall >= w0) & (wall <= w1)
+    vehicle_seconds = float(np.ptp(boot[inside]))
+    return np.count_nonzero((out >= wall[inside][0]) & (out <= wall[inside][-1])) / vehicle_seconds
+
+
+async def test_a_stub_at_speed_5_is_flown_in_its_own_time(tmp_path: Path) -> None:
+    """The issue's flight: line_formation over explicit links against a separately
+    started ``sitl-stub --speed 5``. Flown at 20 Hz of wall time (4 Hz of theirs) it
+    ended "done" with two contacts; in their time it must end done with none."""
+    base = next_base(5)
+    path = linked_mission(tmp_path, base)
+    log = tmp_path / "log"
+    with stub_process(tmp_path, "stub", stub_vehicles(path, list(range(5))), base, 5.0) as rep:
+        out = await fly_links(path, log)
+    truth = json.loads(rep.read_text())
+    assert out.result.ok, out.result.reason
+    assert truth["collisions"] == []
+    (clock,) = logged(log, "clock_rate")  # measured once, before arming; no drift after
+    assert clock.fields["reason"] == "bring-up" and clock.fields["previous"] == 1.0
+    assert clock.fields["speed"] == pytest.approx(5.0, rel=0.003)
+    rates = clock.fields["rates"]
+    assert sorted(rates) == ["1", "2", "3", "4", "5"]
+    assert all(r == pytest.approx(5.0, rel=0.01) for r in rates.values()), rates
+    arm = next(e for e in logged(log, "phase") if e.fields["phase"] == "arm")
+    assert clock.t <= arm.t  # known before anything armed
+    w0, w1 = phase_wall(log, "formation"), phase_wall(log, "hold")
+    for system_id in range(1, 6):
+        rate = setpoints_per_vehicle_second(log / "flight.tlog", system_id, w0, w1)
+        assert rate == pytest.approx(CONTROL_RATE, rel=0.1), (system_id, rate)
+    assert out.metrics["late_ticks"] <= 5
+    # the replay puts every packet on the flight's time, on both sides of the change of
+    # rate, within half a control period
+    fit = read_log(log).clock
+    assert fit.speeds == (1.0, pytest.approx(5.0, rel=0.003))
+    assert fit.residual < 0.5 / CONTROL_RATE
+
+
+def never_armed(report: Path) -> bool:
+    """The stub's ground truth: no vehicle armed at any time, none took a mode we set."""
+    truth = json.loads(report.read_text())
+    return all(
+        not v["armed"] and all(entry["event"] != "armed" for entry in v["log"])
+        for v in truth["vehicles"]
+    )
+
+
+def test_clocks_that_disagree_are_refused_before_anything_arms(tmp_path: Path) -> None:
+    """Vehicle 1 on a stub at --speed 1, vehicle 2 on another at --speed 3: no single
+    time base serves both, so ``fly`` says so in one line naming them and their rates
+    and exits non-zero, and neither stub ever saw an arming."""
+    base = next_base(2)
+    path = linked_mission(tmp_path, base, n=2)
+    log = tmp_path / "log"
+    with (
+        stub_process(tmp_path, "slow", stub_vehicles(path, [0]), base, 1.0) as slow,
+        stub_process(tmp_path, "fast", stub_vehicles(path, [1]), base + 1, 3.0) as fast,
+    ):
+        cli = [sys.executable, "-m", "swarm_ctl.cli", "fly", str(path), "--no-live"]
+        done = subprocess.run(
+            [*cli, "--log", str(log)],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
+    assert done.returncode == 1
+    assert "Traceback" not in done.stderr
+    (line,) = [x for x in done.stderr.splitlines() if "clocks disagree" in x]
+    assert line.startswith("mission line_formation: aborted in phase abort: ")
+    assert "vehicle 1 at 1.00×, vehicle 2 at 3.00×" in line, line
+    assert never_armed(slow) and never_armed(fast)
+    assert not logged(log, "clock_rate")
+    assert [e.fields["phase"] for e in logged(log, "phase")] == ["connect", "abort"]
+
+
+async def test_a_named_speed_the_vehicles_do_not_run_at_is_refused(tmp_path: Path) -> None:
+    """``--sitl-speed 3`` with the mission's links says the vehicles run at 3×: against
+    a stub at 1× the flight is refused before arming, saying both."""
+    base = next_base(2)
+    path = linked_mission(tmp_path, base, n=2)
+    with stub_process(tmp_path, "stub", stub_vehicles(path, [0, 1]), base, 1.0) as report:
+        out = await fly_links(path, tmp_path / "log", speed=3.0)
+    assert not out.result.ok
+    assert out.result.reason == (
+        "the vehicles' clocks run at 1.00× wall time (vehicles 1, 2, from their "
+        "LOCAL_POSITION_NED time_boot_ms), not at the 3.00× of --sitl-speed 3"
+    )
+    assert never_armed(report)
+
+
+async def test_a_clock_that_slows_in_flight_is_followed(tmp_path: Path) -> None:
+    """The vehicles' clock goes from 4× to 2.5× the wall in the formation (a simulator
+    that can no longer keep up): the controller moves its clock to 2.5× (an event says
+    so) and still flies 20 ticks a second of the vehicles' time, to the end."""
+    base = next_base(5)
+    path = linked_mission(tmp_path, base, telemetry_rates=LEAN_RATES)
+    config = StubConfig(base_port=base, speed=4.0, tick=0.0025, mission=load_stub_mission(path))
+    log = tmp_path / "log"
+    async with Stub(config) as stub:
+        flight = asyncio.create_task(fly_links(path, log))
+        while not (log / "events.jsonl").exists() or not [
+            e for e in logged(log, "phase") if e.fields["phase"] == "formation"
+        ]:
+            assert not flight.done(), flight.result().result.reason
+            await asyncio.sleep(0.05)  # polling the log another task writes
+        slowed = stub.sim_time
+        stub.clock.speed = 2.5  # from now on its time runs at 2.5× the wall
+        out = await flight
+    assert out.result.ok, out.result.reason
+    bring_up, *drift = logged(log, "clock_rate")
+    assert bring_up.fields["speed"] == 4.0
+    assert drift, "the controller never followed the slower clock"
+    assert all(e.fields["reason"] == "drift" for e in drift)
+    assert drift[0].t > slowed - 1.0  # (log time tracks the stub's to within a second)
+    assert drift[-1].fields["speed"] == pytest.approx(2.5, rel=0.02)
+    w0 = drift[-1].wall + 1.0
+    w1 = phase_wall(log, "hold")
+    rate = setpoints_per_vehicle_second(log / "flight.tlog", 1, w0, w1)
+    assert rate == pytest.approx(CONTROL_RATE, rel=0.1)
