@@ -196,12 +196,12 @@ class Flight:
         """Measure the ready vehicles' clock rate and run the clock at it (or refuse)."""
         rows = [int(i) for i in np.flatnonzero(self.ready)]
         rates = await timebase.measure(self.fleet.stamps, rows)
-        usable = rates.usable(timebase.MIN_SPAN, timebase.MIN_PAIRS)
+        usable = timebase.timed(rates)
         untimed: dict[int, BaseException] = {
             i: bringup.BringUpError(
                 self.swarm.vehicle_ids[i],
-                f"too few LOCAL_POSITION_NED to time its clock ({int(rates.pairs[i])} sample "
-                f"pairs over {rates.span[i]:.1f} s, {timebase.MIN_PAIRS} over "
+                f"too few LOCAL_POSITION_NED to time its clock ({int(rates.samples[i])} "
+                f"over {rates.span[i]:.1f} s, {timebase.MIN_SAMPLES} over "
                 f"{timebase.MIN_SPAN:g} s needed)",
             )
             for i in rows

@@ -38,8 +38,9 @@ AGREE_TOLERANCE = 0.05  # relative spread of the vehicles' rates one time base c
 EXPECT_TOLERANCE = 0.10
 SNAP = 0.003  # relative: a measurement this close (or within 3 σ) to a round rate is that rate
 MIN_SPAN = 1.5  # wall s of samples behind an estimate
-MIN_PAIRS = 8  # sample pairs behind an estimate
-MEASURE_WAIT = 10.0  # wall s a vehicle may take to offer MIN_SPAN of samples
+MIN_SAMPLES = 16  # samples behind an estimate
+PRECISION = 0.005  # relative standard error bring-up waits for (then takes what it has)
+MEASURE_WAIT = 10.0  # wall s a vehicle may take to be timed that well
 FOLLOW_PERIOD = 1.0  # wall s between two looks in flight
 DRIFT_CHECKS = 2  # looks in a row off by more than AGREE_TOLERANCE before the clock moves
 SOURCE = "LOCAL_POSITION_NED time_boot_ms"
@@ -143,13 +144,19 @@ def settle(
     return TimeBase(snap(measured, sigma, nominal), measured, sigma, per_vehicle)
 
 
+def timed(rates: ClockRates) -> BoolArray:
+    """Vehicles whose estimate rests on :data:`MIN_SPAN` and :data:`MIN_SAMPLES`."""
+    return rates.usable(MIN_SPAN, MIN_SAMPLES)
+
+
 async def measure(stamps: StampLog, rows: Sequence[int], wait: float = MEASURE_WAIT) -> ClockRates:
-    """The rates once every row's estimate rests on :data:`MIN_SPAN` of samples, or
-    as they are when ``wait`` wall seconds have passed (polling the telemetry)."""
+    """The rates once every row is :func:`timed` to :data:`PRECISION`, or as they are
+    when ``wait`` wall seconds have passed (polling the telemetry)."""
     deadline = time.monotonic() + wait
     while True:
         rates = stamps.rates(time.monotonic())
-        if rates.usable(MIN_SPAN, MIN_PAIRS)[list(rows)].all() or time.monotonic() > deadline:
+        precise = timed(rates) & (rates.sigma <= PRECISION * rates.rate)
+        if precise[list(rows)].all() or time.monotonic() > deadline:
             return rates
         await sleep_after_poll(0.1)
 
@@ -168,7 +175,7 @@ class Follower:
         """Look at the ``rows`` vehicles' rates now; returns the events to log (kind,
         fields), after moving the clock if it has to."""
         rates = self.stamps.rates(now)
-        seen = np.flatnonzero(rows & rates.usable(MIN_SPAN, MIN_PAIRS))
+        seen = np.flatnonzero(rows & timed(rates))
         if not len(seen):
             return []
         r, ids = rates.rate[seen], [self.ids[k] for k in seen]

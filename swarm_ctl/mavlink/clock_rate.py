@@ -9,15 +9,20 @@ simulated time, scaled by ``--speed``. Against our monotonic clock at arrival th
 give the vehicle's clock rate: vehicle seconds per wall second.
 
 :class:`StampLog` keeps, per vehicle, a ring of (arrival wall s, vehicle s) samples, at
-most one per :data:`GAP` of wall time so a fast stream does not shorten the window, and
-only the last :data:`MAX_AGE` wall seconds count. :func:`estimate` fits the rate of
-every vehicle at once: the median of split-halves slopes, sample k of the window's older
-half paired with sample k of its newer half. That is Theil–Sen restricted to pairs half a
-window apart, where the arrival jitter matters least (jitter δ moves a slope by about
-δ / (span / 2)); each sample is in one pair, so the pairs are independent. It is robust
-where a least-squares line is not: a stall of ours or of the link delivers a burst of
-late samples, which spoils a few pairs and not the median; lost packets only thin the
-window; a constant latency drops out of every slope.
+most one per :data:`GAP` of wall time (the last to arrive in it: of a burst that waited in
+the socket, the one that waited least) so that a fast stream does not shorten the window;
+only the last :data:`MAX_AGE` wall seconds count. :func:`estimate` times every vehicle at
+once. Arrival = stamp / rate + a constant + the latency, and the latency (the link's,
+the vehicle's sending, our own reading) is never negative but has a long tail: a stall
+of ours or of the link delivers a burst of late samples. So the rate is fitted to the
+lower envelope of the samples, as skew is measured between network clocks (Moon, Skelly
+and Towsley, "Estimation and removal of clock skew from network delay measurements",
+1999): the window is cut into :data:`BINS` bins, each gives the sample that met the
+least delay (found with a first guess of the rate, the median slope of pairs half a
+window apart, and refined), and the rates between bins 0 and 2 and between 1 and 3 are
+two independent estimates. Late samples never bend the line, lost ones only thin the
+bins, a constant latency drops out, and the jitter left is that of the best sample of
+each bin: on loopback a few tens of µs over a window of seconds.
 """
 
 from __future__ import annotations
@@ -36,23 +41,25 @@ SAMPLES = 128  # per vehicle: 3.2 s of window at one sample per GAP
 GAP = 0.025  # wall s: at most one sample per vehicle this often
 MAX_AGE = 4.0  # wall s: older samples no longer count
 REBOOT_JUMP = 1.0  # vehicle s: a stamp this far back is a reboot (or the 49-day wrap)
-_MAD_TO_SIGMA = 1.4826  # of a normal distribution
-_MEDIAN_EFFICIENCY = 1.2533  # standard error of a median / of a mean, normal samples
+BINS = 4  # the window's bins, each giving its least-delayed sample
+ENVELOPE_ROUNDS = 3  # refinements of the rate that picks the least-delayed samples
+STAMP_RESOLUTION = 0.001  # vehicle s: time_boot_ms, truncated (error σ = 1 ms / √12)
 
 
 @dataclass(frozen=True)
 class ClockRates:
     """Per vehicle: ``rate`` (vehicle s per wall s, NaN unknown), its standard error
-    ``sigma``, the window's wall ``span`` and the number of ``pairs`` behind it."""
+    ``sigma``, the window's wall ``span`` and the number of ``samples`` in it."""
 
     rate: FloatArray
     sigma: FloatArray
     span: FloatArray
-    pairs: IntArray
+    samples: IntArray
 
-    def usable(self, min_span: float, min_pairs: int) -> BoolArray:
-        """Vehicles whose estimate rests on at least this much window and this many pairs."""
-        return (self.span >= min_span) & (self.pairs >= min_pairs) & np.isfinite(self.rate)
+    def usable(self, min_span: float, min_samples: int) -> BoolArray:
+        """Vehicles whose estimate rests on this much window and this many samples."""
+        ok = (self.span >= min_span) & (self.samples >= min_samples) & np.isfinite(self.sigma)
+        return ok & np.isfinite(self.rate)
 
 
 class StampLog:
@@ -65,24 +72,26 @@ class StampLog:
         self.stamp = np.zeros((n, samples))
         self.head = np.zeros(n, np.int64)  # where the next sample goes
         self.count = np.zeros(n, np.int64)
-        self.last_wall = np.full(n, -math.inf)
+        self.slot = np.full(n, -math.inf)  # wall time the newest sample's slot began
         self.last_stamp = np.full(n, -math.inf)
 
     def add(self, i: int, wall: float, stamp: float) -> None:
         """Vehicle ``i`` stamped ``stamp`` (its s) on a message that arrived at ``wall``."""
         last = self.last_stamp[i]
-        if stamp < last:
+        if stamp <= last:
             if last - stamp < REBOOT_JUMP:
-                return  # a reordered datagram: older than what we have, not a new clock
+                return  # a reordered datagram (or a repeat): not news of the clock
             self.count[i] = 0  # the vehicle rebooted: its old samples are another clock
-        elif wall - self.last_wall[i] < GAP:
-            return
-        k = self.head[i]
+            self.slot[i] = -math.inf
+        if wall - self.slot[i] < GAP:
+            k = (self.head[i] - 1) % self.size  # same slot: the later sample replaces it
+        else:
+            k = self.head[i]
+            self.head[i] = (k + 1) % self.size
+            self.count[i] = min(self.count[i] + 1, self.size)
+            self.slot[i] = wall
         self.wall[i, k] = wall
         self.stamp[i, k] = stamp
-        self.head[i] = (k + 1) % self.size
-        self.count[i] = min(self.count[i] + 1, self.size)
-        self.last_wall[i] = wall
         self.last_stamp[i] = stamp
 
     def window(
@@ -104,12 +113,34 @@ class StampLog:
 
 
 def estimate(wall: FloatArray, stamp: FloatArray, valid: BoolArray) -> ClockRates:
-    """Clock rates from samples ordered oldest first, ``valid`` a contiguous run per row.
-
-    Rows with fewer than two valid samples get NaN (and 0 pairs)."""
-    n, size = wall.shape
+    """Clock rates from samples ordered oldest first, ``valid`` a contiguous run per row
+    (rows with fewer than two valid samples get NaN)."""
     count = valid.sum(axis=1)
     first = np.argmax(valid, axis=1)
+    rate = _pair_median(wall, stamp, count, first)
+    sigma = np.full(len(rate), np.nan)
+    rows = np.flatnonzero((count >= 2 * BINS) & (rate > 0))
+    if len(rows):
+        rate[rows], sigma[rows] = _lower_envelope(
+            wall[rows], stamp[rows], valid[rows], count[rows], first[rows], rate[rows]
+        )
+    size = wall.shape[1]
+    last = np.clip(first + count - 1, 0, size - 1)
+    span = np.where(count > 1, _at(wall, last) - _at(wall, first), 0.0)
+    return ClockRates(rate, sigma, span, count.astype(np.int64))
+
+
+def _at(a: FloatArray, index: IntArray) -> FloatArray:
+    """a[row, index[row]] for every row."""
+    return np.take_along_axis(a, index[:, None], 1)[:, 0]
+
+
+def _pair_median(
+    wall: FloatArray, stamp: FloatArray, count: IntArray, first: IntArray
+) -> FloatArray:
+    """The first guess: the median slope of split-halves pairs, sample k of the window's
+    older half with sample k of its newer half (each sample in one pair)."""
+    n, size = wall.shape
     half = count // 2
     j = np.arange(size // 2)
     in_pair = j[None, :] < half[:, None]
@@ -119,20 +150,38 @@ def estimate(wall: FloatArray, stamp: FloatArray, valid: BoolArray) -> ClockRate
     d_stamp = np.take_along_axis(stamp, newer, 1) - np.take_along_axis(stamp, older, 1)
     good = in_pair & (d_wall > 0)
     slopes = np.where(good, d_stamp / np.where(good, d_wall, 1.0), np.nan)
-    pairs = good.sum(axis=1)
     rate = np.full(n, np.nan)
-    sigma = np.full(n, np.nan)
-    rows = np.flatnonzero(pairs > 0)
+    rows = np.flatnonzero(good.any(axis=1))
     if len(rows):
-        s = slopes[rows]
-        rate[rows] = np.nanmedian(s, axis=1)
-        mad = np.nanmedian(np.abs(s - rate[rows, None]), axis=1)
-        sigma[rows] = _MEDIAN_EFFICIENCY * _MAD_TO_SIGMA * mad / np.sqrt(pairs[rows])
-    last = np.clip(first + count - 1, 0, size - 1)
-    span = np.where(
-        count > 1,
-        np.take_along_axis(wall, last[:, None], 1)[:, 0]
-        - np.take_along_axis(wall, first[:, None], 1)[:, 0],
-        0.0,
-    )
-    return ClockRates(rate, sigma, span, pairs.astype(np.int64))
+        rate[rows] = np.nanmedian(slopes[rows], axis=1)
+    return rate
+
+
+def _lower_envelope(
+    wall: FloatArray,
+    stamp: FloatArray,
+    valid: BoolArray,
+    count: IntArray,
+    first: IntArray,
+    rate: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    """Rate and standard error through the least-delayed sample of each of BINS bins.
+
+    A sample arrives its latency after it was stamped, and latency is never negative:
+    with the rate right, ``wall − stamp / rate`` is a constant plus the latency, and its
+    minimum in each bin is the sample that met the least delay. The rate between bins
+    0 and 2 and between bins 1 and 3 are two independent estimates; their mean is the
+    rate, half their difference its standard error (at least the 1 ms stamp's)."""
+    size = wall.shape[1]
+    k = np.arange(size)[None, :]
+    bins = np.where(valid, ((k - first[:, None]) * BINS) // count[:, None], -1)
+    for _ in range(ENVELOPE_ROUNDS):
+        excess = np.where(valid, wall - stamp / rate[:, None], np.inf)
+        best = np.stack([np.argmin(np.where(bins == b, excess, np.inf), 1) for b in range(BINS)], 1)
+        w = np.take_along_axis(wall, best, 1)
+        s = np.take_along_axis(stamp, best, 1)
+        early = (s[:, 2] - s[:, 0]) / (w[:, 2] - w[:, 0])
+        late = (s[:, 3] - s[:, 1]) / (w[:, 3] - w[:, 1])
+        rate = 0.5 * (early + late)
+    quantum = STAMP_RESOLUTION / math.sqrt(12) / np.minimum(s[:, 2] - s[:, 0], s[:, 3] - s[:, 1])
+    return rate, np.maximum(0.5 * np.abs(early - late), quantum * rate)

@@ -40,17 +40,18 @@ def test_more_than_ten_vehicles_refused(tmp_path: Path) -> None:
         check_mission(load_mission(path))
 
 
-def test_px4_is_real_time_on_its_own_ports(tmp_path: Path) -> None:
+def test_px4_runs_at_the_sitl_speed_on_its_own_ports(tmp_path: Path) -> None:
     mission = load_mission(DEFAULT)
     (tmp_path / TARBALL).write_bytes(b"")
 
-    def px4(speed: float = 1.0, port: int = 14540) -> FlyOptions:
+    def px4(speed: float | None = None, port: int = 14540) -> FlyOptions:
         return FlyOptions(tmp_path, speed, port, sitl="px4", px4_bundle=tmp_path)
 
-    assert _px4(mission, px4()) is not None
+    real_time = _px4(mission, px4())
+    assert real_time is not None and real_time.speed == 1.0
     assert _px4(mission, FlyOptions(log_dir=tmp_path)) is None  # the stub
-    with pytest.raises(Px4Error, match="--sitl-speed must be 1"):
-        _px4(mission, px4(speed=5.0))
+    fast = _px4(mission, px4(speed=2.0))  # PX4_SIM_SPEED_FACTOR, which SIH honours
+    assert fast is not None and fast.speed == 2.0
     with pytest.raises(Px4Error, match="--base-port must be 14540"):
         _px4(mission, px4(port=15000))
 

@@ -6,11 +6,16 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
+from pymavlink import mavutil
 
 from swarm_ctl.flight.fly import FlyOptions, FlyOutcome, fly
 from swarm_ctl.flight.operator import OperatorChannel
+from swarm_ctl.mavlink.fleet import FloatArray
+from swarm_ctl.mavlink.gcs import GCS_SYSTEM_ID
 from swarm_ctl.mission import load_mission
+from swarm_ctl.view.replay_log import LogEvent, read_events
 from swarm_ctl.view.snapshot import SwarmSnapshot
 from swarm_ctl.view.viewer import Viewer
 from tests.ports import free_base_port
@@ -92,3 +97,47 @@ class Recorder:
 def lean(src: Path, dst: Path, **flight: Any) -> Path:
     """``variant`` with the lean telemetry rates and extra flight settings."""
     return variant(src, dst, flight={"telemetry_rates": LEAN_RATES, **flight})
+
+
+def logged(log: Path, kind: str) -> list[LogEvent]:
+    """The flight log's events of one kind."""
+    return [e for e in read_events(log / "events.jsonl") if e.kind == kind]
+
+
+def phase_wall(log: Path, phase: str) -> float:
+    """Wall time (s since the epoch) at which the flight entered ``phase``."""
+    return next(e.wall for e in logged(log, "phase") if e.fields["phase"] == phase)
+
+
+def vehicle_time(tlog: Path, system_id: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """From the tlog: the wall stamps and ``time_boot_ms`` (s) of ``system_id``'s
+    LOCAL_POSITION_NED, and the wall stamps of our setpoints to it. The vehicle's own
+    stamps say how much of its time passed, whatever the controller's clock believed."""
+    walls, boots, sent = [], [], []
+    mlog = mavutil.mavlink_connection(str(tlog))
+    types = ["LOCAL_POSITION_NED", "SET_POSITION_TARGET_LOCAL_NED"]
+    while (msg := mlog.recv_match(type=types)) is not None:
+        if msg.get_type() == "LOCAL_POSITION_NED" and msg.get_srcSystem() == system_id:
+            walls.append(msg._timestamp)
+            boots.append(msg.time_boot_ms / 1000.0)
+        elif msg.get_srcSystem() == GCS_SYSTEM_ID and msg.target_system == system_id:
+            sent.append(msg._timestamp)
+    return np.array(walls), np.array(boots), np.array(sent)
+
+
+def own_rate(tlog: Path, system_id: int, w0: float, w1: float) -> float:
+    """``system_id``'s clock rate between wall times w0 and w1, by least squares on
+    all its stamps there (the tlog is written as packets arrive)."""
+    wall, boot, _ = vehicle_time(tlog, system_id)
+    inside = (wall >= w0) & (wall <= w1)
+    return float(np.polyfit(wall[inside] - w0, boot[inside], 1)[0])
+
+
+def setpoints_per_vehicle_second(tlog: Path, system_id: int, w0: float, w1: float) -> float:
+    """Our setpoints to ``system_id`` per second of *its* clock between wall times w0
+    and w1 (the control rate in the vehicle's time: every tick sends one)."""
+    wall, boot, sent = vehicle_time(tlog, system_id)
+    inside = np.flatnonzero((wall >= w0) & (wall <= w1))
+    first, last = inside[0], inside[-1]
+    ticks = np.count_nonzero((sent >= wall[first]) & (sent <= wall[last]))
+    return float(ticks / (boot[last] - boot[first]))

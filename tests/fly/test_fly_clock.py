@@ -22,19 +22,24 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
 import yaml
-from pymavlink import mavutil
 
 from sitl_stub.mission_file import load as load_stub_mission
 from sitl_stub.server import Stub, StubConfig
 from swarm_ctl.flight.embedded_stub import resolved_mission
 from swarm_ctl.flight.fly import FlyOptions, FlyOutcome, fly
-from swarm_ctl.mavlink.gcs import GCS_SYSTEM_ID
 from swarm_ctl.mission import load_mission
-from swarm_ctl.view.replay_log import LogEvent, read_events, read_log
-from tests.fly.conftest import LEAN_RATES, ROOT, next_base
+from swarm_ctl.view.replay_log import read_log
+from tests.fly.conftest import (
+    LEAN_RATES,
+    ROOT,
+    logged,
+    next_base,
+    own_rate,
+    phase_wall,
+    setpoints_per_vehicle_second,
+)
 
 DEFAULT = ROOT / "missions" / "line_formation.yaml"
 CONTROL_RATE = 20.0  # the default mission's flight.control_rate
@@ -91,34 +96,6 @@ async def fly_links(path: Path, log: Path, speed: float | None = None) -> FlyOut
     )
 
 
-def logged(log: Path, kind: str) -> list[LogEvent]:
-    return [e for e in read_events(log / "events.jsonl") if e.kind == kind]
-
-
-def phase_wall(log: Path, phase: str) -> float:
-    """Wall time (s since the epoch) at which the flight entered ``phase``."""
-    return next(e.wall for e in logged(log, "phase") if e.fields["phase"] == phase)
-
-
-def setpoints_per_vehicle_second(tlog: Path, system_id: int, w0: float, w1: float) -> float:
-    """Our setpoints to ``system_id`` per second of *its* clock between wall times w0
-    and w1: its LOCAL_POSITION_NED stamps (time_boot_ms) against the tlog's wall stamps
-    say how much of its time passed, whatever the controller's clock believed."""
-    walls, boots, sent = [], [], []
-    mlog = mavutil.mavlink_connection(str(tlog))
-    types = ["LOCAL_POSITION_NED", "SET_POSITION_TARGET_LOCAL_NED"]
-    while (msg := mlog.recv_match(type=types)) is not None:
-        if msg.get_type() == "LOCAL_POSITION_NED" and msg.get_srcSystem() == system_id:
-            walls.append(msg._timestamp)
-            boots.append(msg.time_boot_ms / 1000.0)
-        elif msg.get_srcSystem() == GCS_SYSTEM_ID and msg.target_system == system_id:
-            sent.append(msg._timestamp)
-    wall, boot, out = np.array(walls), np.array(boots), np.array(sent)
-    inside = (wall >= w0) & (wall <= w1)
-    vehicle_seconds = float(np.ptp(boot[inside]))
-    return np.count_nonzero((out >= wall[inside][0]) & (out <= wall[inside][-1])) / vehicle_seconds
-
-
 async def test_a_stub_at_speed_5_is_flown_in_its_own_time(tmp_path: Path) -> None:
     """The issue's flight: line_formation over explicit links against a separately
     started ``sitl-stub --speed 5``. Flown at 20 Hz of wall time (4 Hz of theirs) it
@@ -139,6 +116,10 @@ async def test_a_stub_at_speed_5_is_flown_in_its_own_time(tmp_path: Path) -> Non
     assert all(r == pytest.approx(5.0, rel=0.01) for r in rates.values()), rates
     arm = next(e for e in logged(log, "phase") if e.fields["phase"] == "arm")
     assert clock.t <= arm.t  # known before anything armed
+    w_connect = phase_wall(log, "connect")
+    for sid in range(1, 6):  # each as its own stamps say, by least squares on all of them
+        truth = own_rate(log / "flight.tlog", sid, w_connect, clock.wall)
+        assert rates[str(sid)] == pytest.approx(truth, rel=2e-3), (sid, truth)
     w0, w1 = phase_wall(log, "formation"), phase_wall(log, "hold")
     for system_id in range(1, 6):
         rate = setpoints_per_vehicle_second(log / "flight.tlog", system_id, w0, w1)

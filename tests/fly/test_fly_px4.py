@@ -1,8 +1,9 @@
 """The default mission flown on real PX4 SITL (PX4's own SIH quadrotor), judged by PX4.
 
-PX4 runs in real time and its ports are fixed, so each test flies one real flight (about
-a minute and a half) and the two never overlap. Positions, arming and landing are read
-from what PX4 itself sent (the flight's tlog), not from the controller's view of them.
+PX4's ports are fixed, so each test flies one real flight (about a minute and a half in
+real time, half a minute for the short leg at twice real time) and they never overlap.
+Positions, arming and landing are read from what PX4 itself sent (the flight's tlog),
+not from the controller's view of them.
 """
 
 from __future__ import annotations
@@ -25,7 +26,14 @@ from swarm_ctl.flight.px4_sitl import BUNDLE_ENV, TARBALL
 from swarm_ctl.mavlink.geo import MapProjection
 from swarm_ctl.mission import Mission, load_mission
 from swarm_ctl.view.snapshot import SwarmSnapshot
-from tests.fly.conftest import ROOT, variant
+from tests.fly.conftest import (
+    ROOT,
+    logged,
+    own_rate,
+    phase_wall,
+    setpoints_per_vehicle_second,
+    variant,
+)
 
 DEFAULT = ROOT / "missions" / "line_formation.yaml"
 D = 10.0  # the default mission's spacing
@@ -126,12 +134,36 @@ class KillInFormation:
         return None
 
 
-def fly_px4(log_dir: Path, viewers: tuple[Any, ...] = ()) -> FlyOutcome:
-    """The default mission with :data:`PX4_TUNING`, on PX4 SITL, in real time."""
+def fly_px4(
+    log_dir: Path,
+    viewers: tuple[Any, ...] = (),
+    speed: float | None = None,
+    mission: Mapping[str, Any] | None = None,
+) -> FlyOutcome:
+    """The default mission with :data:`PX4_TUNING` (and ``mission``'s sections merged),
+    on PX4 SITL, in real time unless ``speed`` (PX4_SIM_SPEED_FACTOR)."""
     log_dir.mkdir(parents=True)
-    path = variant(DEFAULT, log_dir.parent / "mission.yaml", flight={"px4_params": PX4_TUNING})
-    opts = FlyOptions(log_dir=log_dir, sitl="px4", px4_bundle=BUNDLE, live=False, viewers=viewers)
+    sections = {**(mission or {})}
+    sections["flight"] = {**sections.get("flight", {}), "px4_params": PX4_TUNING}
+    path = variant(DEFAULT, log_dir.parent / "mission.yaml", **sections)
+    opts = FlyOptions(
+        log_dir=log_dir, sitl_speed=speed, sitl="px4", px4_bundle=BUNDLE, live=False,
+        viewers=viewers,
+    )  # fmt: skip
     return asyncio.run(fly(load_mission(path), path, opts))
+
+
+def assert_timed_as_px4_runs(log: Path, system_ids: list[int]) -> dict[str, Any]:
+    """The controller's bring-up measurement of each PX4's clock against PX4's own
+    stamps over the same stretch of wall time (least squares on every one), and the
+    clock run at the fleet's rate; returns the event's fields."""
+    (event,) = [e for e in logged(log, "clock_rate") if e.fields["reason"] == "bring-up"]
+    w0 = phase_wall(log, "connect")
+    for sid in system_ids:
+        truth = own_rate(log / "flight.tlog", sid, w0, event.wall)
+        assert event.fields["rates"][str(sid)] == pytest.approx(truth, rel=5e-3), sid
+    assert event.fields["speed"] == pytest.approx(event.fields["measured"], rel=3e-3)
+    return event.fields
 
 
 def assert_no_px4_left(log_dir: Path) -> None:
@@ -161,6 +193,14 @@ def test_px4_forms_lands_and_disarms(flown: tuple[FlyOutcome, Path]) -> None:
     assert all(len(t.positions) > 100 for t in tracks.values())
     assert min_separation(tracks) > mission.safety_radius
     assert_down_by_px4(tracks)
+
+
+def test_px4_clock_is_measured_as_px4_keeps_it(flown: tuple[FlyOutcome, Path]) -> None:
+    """PX4 SITL "in real time" runs its clock a little slow (SIH's lockstep loop sleeps
+    its period after computing it): the controller measures and flies that rate."""
+    _, log = flown
+    fields = assert_timed_as_px4_runs(log, load_mission(DEFAULT).system_ids())
+    assert fields["speed"] == pytest.approx(1.0, rel=0.05)
 
 
 def test_px4_logs_are_kept(flown: tuple[FlyOutcome, Path]) -> None:
@@ -194,3 +234,29 @@ def test_px4_vehicle_killed_in_formation(tmp_path: Path) -> None:
     assert_down_by_px4(tracks, except_ids=(4,))
     others = {sid: t for sid, t in tracks.items() if sid != 4}
     assert min_separation(others) > mission.safety_radius
+
+
+def test_px4_at_twice_real_time_is_flown_in_its_own_time(tmp_path: Path) -> None:
+    """``--sitl px4 --sitl-speed 2``: two PX4 with PX4_SIM_SPEED_FACTOR=2 on a short leg.
+    The controller flies at the rate PX4's clocks show (SIH reaches a little under 2),
+    20 ticks a second of PX4's time, and PX4 lands both."""
+    short = {
+        "vehicles": {"count": 2},
+        "target": {"position": [80.0, 40.0]},
+        "flight": {"hold_time": 3.0},
+    }
+    outcome = fly_px4(tmp_path / "log", speed=2.0, mission=short)
+    log = tmp_path / "log"
+    r = outcome.result
+    assert r.ok, r.reason
+    assert_no_px4_left(log)
+    fields = assert_timed_as_px4_runs(log, [1, 2])
+    assert fields["speed"] == pytest.approx(2.0, rel=0.1)
+    w0, w1 = phase_wall(log, "formation"), phase_wall(log, "hold")
+    for sid in (1, 2):
+        rate = setpoints_per_vehicle_second(log / "flight.tlog", sid, w0, w1)
+        assert rate == pytest.approx(20.0, rel=0.1), (sid, rate)
+    mission = load_mission(log / "mission.yaml")
+    tracks = read_tlog(log / "flight.tlog", mission)
+    assert min_separation(tracks) > mission.safety_radius
+    assert_down_by_px4(tracks)

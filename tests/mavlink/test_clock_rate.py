@@ -46,24 +46,41 @@ def test_every_vehicle_is_timed_at_once_through_jitter_and_loss() -> None:
     for i, rate in enumerate(rates):
         feed(log, i, rate, 0.0, 2.0, rng, loss=0.2, jitter=0.003)
     out = log.rates(2.01)
-    assert out.usable(1.5, 8).all()
-    assert out.rate == pytest.approx(rates, rel=2e-3)
+    assert out.usable(1.5, 16).all()
+    assert out.rate == pytest.approx(rates, rel=5e-4)
     err = np.abs(out.rate - rates)
-    assert np.all(err <= 4 * out.sigma + 1e-4 * np.array(rates)), (err, out.sigma)
-    assert np.all(out.sigma < 2e-3 * np.array(rates))  # the standard error is honest and small
+    assert np.all(err <= 4 * out.sigma), (err, out.sigma)  # the standard error is honest
+    assert np.all(out.sigma < 1e-3 * np.array(rates))  # and small
 
 
-def test_a_receiver_stall_spoils_a_few_pairs_not_the_rate() -> None:
-    """A 200 ms stall of ours (a GC pause) delivers a burst of late samples at once:
-    a least-squares line tilts, the split-halves median does not."""
+def test_a_loaded_host_that_reads_late_and_in_bursts_still_times_well() -> None:
+    """Two loaded cores: every datagram waits 0-30 ms, one in three 30-120 ms more (the
+    receiver busy), and the stamps still give the rate to 0.2 %, within 4 σ."""
+    rng = np.random.default_rng(21)
+    rates = [1.0, 3.0, 5.0]
+    log = StampLog(len(rates))
+    for i, rate in enumerate(rates):
+        sends = np.arange(0.0, 2.0, 1.0 / (STREAM * rate))
+        delay = rng.uniform(0.0, 0.03, len(sends))
+        delay += np.where(rng.random(len(sends)) < 1 / 3, rng.uniform(0.03, 0.12, len(sends)), 0)
+        stamps = np.floor((50.0 + sends * rate) * 1000.0) / 1000.0
+        for wall, stamp in sorted(zip(sends + delay, stamps, strict=True)):
+            log.add(i, float(wall), float(stamp))
+    out = log.rates(2.2)
+    assert out.rate == pytest.approx(rates, rel=2e-3)
+    assert np.all(np.abs(out.rate - rates) <= 4 * out.sigma), (out.rate, out.sigma)
+
+
+def test_receiver_stalls_do_not_bend_the_rate() -> None:
+    """Stalls of ours (GC pauses, a slow tick: 200 and 150 ms) deliver what arrived
+    meanwhile in bursts, the samples of a burst late by up to the whole stall: the rate
+    stays within 3e-4."""
     rng = np.random.default_rng(3)
     log = StampLog(1)
-    feed(log, 0, 5.0, 0.0, 2.0, rng, stall=(0.55, 0.75))
-    wall, stamp, valid = log.window(2.01)
-    out = estimate(wall, stamp, valid)
-    assert out.rate[0] == pytest.approx(5.0, rel=1e-3)
-    lsq = np.polyfit(wall[0][valid[0]], stamp[0][valid[0]], 1)[0]
-    assert abs(lsq / 5.0 - 1) > 3 * abs(out.rate[0] / 5.0 - 1)  # what the median buys
+    feed(log, 0, 5.0, 0.0, 1.0, rng, stall=(0.35, 0.55))
+    feed(log, 0, 5.0, 1.0, 2.0, rng, stall=(1.1, 1.25), boot0=100.0 + 5.0)
+    out = estimate(*log.window(2.01))
+    assert out.rate[0] == pytest.approx(5.0, rel=3e-4)
 
 
 def test_a_reboot_starts_the_vehicle_over_and_a_reordered_stamp_is_ignored() -> None:
@@ -78,6 +95,15 @@ def test_a_reboot_starts_the_vehicle_over_and_a_reordered_stamp_is_ignored() -> 
     assert log.stamp[0][log.window(4.11)[2][0]].min() >= 0.2
 
 
+def test_a_slow_clock_is_timed_too() -> None:
+    """A vehicle at half speed streams 15 datagrams a wall second: still 30 samples in 2 s."""
+    rng = np.random.default_rng(9)
+    log = StampLog(1)
+    feed(log, 0, 0.5, 0.0, 2.0, rng)
+    out = log.rates(2.01)
+    assert out.usable(1.5, 16)[0] and out.rate[0] == pytest.approx(0.5, rel=1e-3)
+
+
 def test_a_fast_stream_is_thinned_and_old_samples_expire() -> None:
     rng = np.random.default_rng(5)
     log = StampLog(2)
@@ -87,7 +113,7 @@ def test_a_fast_stream_is_thinned_and_old_samples_expire() -> None:
     assert log.count[0] <= SAMPLES
     out = log.rates(2.0 + MAX_AGE + 0.1)  # then silence
     assert not out.usable(0.0, 1).any()
-    assert np.isnan(out.rate).all() and (out.pairs == 0).all()
+    assert np.isnan(out.rate).all() and (out.samples == 0).all()
 
 
 def test_too_little_to_time_says_so() -> None:
@@ -96,7 +122,7 @@ def test_too_little_to_time_says_so() -> None:
     log.add(1, 0.0, 1.0)
     log.add(1, 0.1, 1.1)
     out = log.rates(0.2)
-    assert np.isnan(out.rate[0]) and out.pairs[0] == 0  # one sample
-    assert out.rate[1] == pytest.approx(1.0) and out.pairs[1] == 1  # two: a rate, not usable
-    assert not out.usable(1.5, 8)[1]
+    assert np.isnan(out.rate[0]) and out.samples[0] == 1  # one sample: no rate
+    assert out.rate[1] == pytest.approx(1.0) and out.samples[1] == 2  # two: a rate, no more
+    assert not out.usable(0.0, 2)[1]  # without its standard error
     assert np.isnan(out.rate[2]) and out.span[2] == 0.0  # never heard
