@@ -15,9 +15,11 @@ the measurement, so:
   measured rate, or at the named (or a round) rate when the measurement cannot tell them
   apart (:data:`SNAP`).
 - :class:`Follower`, in flight: a fleet rate off the clock's by more than
-  :data:`AGREE_TOLERANCE` on :data:`DRIFT_CHECKS` checks in a row (a stub or a host that
-  stalls, a simulator that cannot keep up) moves the clock to it, and vehicles that stop
-  agreeing are reported; the clock follows their median.
+  :data:`AGREE_TOLERANCE` on :data:`DRIFT_CHECKS` looks in a row (a stub or a host that
+  lags, a simulator that cannot keep up) moves the clock to it. A look counts only when
+  it is precise (:data:`FOLLOW_PRECISION`): a window across the change itself is not, so
+  the clock moves once, to the new rate, about FOLLOW_WINDOW + DRIFT_CHECKS looks after
+  the change. Vehicles that stop agreeing are reported; the clock follows their median.
 """
 
 from __future__ import annotations
@@ -42,7 +44,10 @@ MIN_SAMPLES = 16  # samples behind an estimate
 PRECISION = 0.005  # relative standard error bring-up waits for (then takes what it has)
 MEASURE_WAIT = 10.0  # wall s a vehicle may take to be timed that well
 FOLLOW_PERIOD = 1.0  # wall s between two looks in flight
-DRIFT_CHECKS = 2  # looks in a row off by more than AGREE_TOLERANCE before the clock moves
+FOLLOW_WINDOW = 2.0  # wall s of samples a look in flight uses (bring-up: all it has)
+#: a look in flight counts only this precise: a window across a change of rate is not
+FOLLOW_PRECISION = 0.01
+DRIFT_CHECKS = 2  # precise looks in a row off by more than AGREE_TOLERANCE: the clock moves
 SOURCE = "LOCAL_POSITION_NED time_boot_ms"
 
 
@@ -174,9 +179,11 @@ class Follower:
     def check(self, now: float, rows: BoolArray) -> list[tuple[str, dict[str, Any]]]:
         """Look at the ``rows`` vehicles' rates now; returns the events to log (kind,
         fields), after moving the clock if it has to."""
-        rates = self.stamps.rates(now)
-        seen = np.flatnonzero(rows & timed(rates))
+        rates = self.stamps.rates(now, FOLLOW_WINDOW)
+        precise = timed(rates) & (rates.sigma <= FOLLOW_PRECISION * rates.rate)
+        seen = np.flatnonzero(rows & precise)
         if not len(seen):
+            self.off = 0
             return []
         r, ids = rates.rate[seen], [self.ids[k] for k in seen]
         events = self._agreement(r, ids)

@@ -76,14 +76,16 @@ def test_the_follower_moves_the_clock_only_on_a_lasting_change() -> None:
     boot = [10.0, 20.0, 30.0]
     stream(log, [4.0] * 3, 0.0, 4.0, boot)
     assert follower.check(4.0, rows) == []  # on the rate: nothing
-    stream(log, [2.5] * 3, 4.0, 8.0, boot)  # the simulator falls behind for good
-    assert follower.check(8.0, rows) == [] and clock.speed == 4.0  # once off: wait
-    stream(log, [2.5] * 3, 8.0, 9.0, boot)
-    ((kind, fields),) = follower.check(9.0, rows)
+    stream(log, [2.5] * 3, 4.0, 5.0, boot)  # the simulator falls behind for good
+    assert follower.check(5.0, rows) == [] and follower.off == 0  # a blend: not a look
+    stream(log, [2.5] * 3, 5.0, 7.0, boot)
+    assert follower.check(7.0, rows) == [] and clock.speed == 4.0  # once off: wait
+    stream(log, [2.5] * 3, 7.0, 8.0, boot)
+    ((kind, fields),) = follower.check(8.0, rows)
     assert kind == "clock_rate" and clock.speed == 2.5
     assert fields["reason"] == "drift" and fields["previous"] == 4.0
     assert fields["rates"] == {"11": 2.5, "12": 2.5, "13": 2.5}
-    stream(log, [2.5] * 3, 9.0, 11.0, boot)
+    stream(log, [2.5] * 3, 8.0, 11.0, boot)
     assert follower.check(11.0, rows) == []
 
 

@@ -17,6 +17,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -188,7 +189,7 @@ async def test_a_named_speed_the_vehicles_do_not_run_at_is_refused(tmp_path: Pat
 async def test_a_clock_that_slows_in_flight_is_followed(tmp_path: Path) -> None:
     """The vehicles' clock goes from 4× to 2.5× the wall in the formation (a simulator
     that can no longer keep up): the controller moves its clock to 2.5× (an event says
-    so) and still flies 20 ticks a second of the vehicles' time, to the end."""
+    so, once) and still flies 20 ticks a second of the vehicles' time, to the end."""
     base = next_base(5)
     path = linked_mission(tmp_path, base, telemetry_rates=LEAN_RATES)
     config = StubConfig(base_port=base, speed=4.0, tick=0.0025, mission=load_stub_mission(path))
@@ -200,17 +201,17 @@ async def test_a_clock_that_slows_in_flight_is_followed(tmp_path: Path) -> None:
         ]:
             assert not flight.done(), flight.result().result.reason
             await asyncio.sleep(0.05)  # polling the log another task writes
-        slowed = stub.sim_time
         stub.clock.speed = 2.5  # from now on its time runs at 2.5× the wall
+        changed = time.time()
         out = await flight
     assert out.result.ok, out.result.reason
     bring_up, *drift = logged(log, "clock_rate")
     assert bring_up.fields["speed"] == 4.0
-    assert drift, "the controller never followed the slower clock"
-    assert all(e.fields["reason"] == "drift" for e in drift)
-    assert drift[0].t > slowed - 1.0  # (log time tracks the stub's to within a second)
-    assert drift[-1].fields["speed"] == pytest.approx(2.5, rel=0.02)
-    w0 = drift[-1].wall + 1.0
+    (moved,) = drift  # once, straight to the new rate (not to a blend of both)
+    assert moved.fields["reason"] == "drift" and moved.fields["previous"] == 4.0
+    assert moved.fields["speed"] == pytest.approx(2.5, rel=0.003)
+    assert moved.wall - changed < 6.0  # wall s to notice: the window, two looks, load
+    w0 = moved.wall + 1.0
     w1 = phase_wall(log, "hold")
     rate = setpoints_per_vehicle_second(log / "flight.tlog", 1, w0, w1)
     assert rate == pytest.approx(CONTROL_RATE, rel=0.1)
