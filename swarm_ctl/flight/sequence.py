@@ -214,7 +214,10 @@ class Flight:
         timed = np.flatnonzero(self.ready)
         ids = [self.swarm.vehicle_ids[i] for i in timed]
         try:
-            base = timebase.settle(rates.rate[timed], rates.sigma[timed], ids, self.expected_rate)
+            window = float(np.median(rates.span[timed]))
+            base = timebase.settle(
+                rates.rate[timed], rates.sigma[timed], ids, self.expected_rate, window
+            )
         except timebase.ClockError as exc:
             self.journal.event("refusal", message=str(exc))
             raise PreflightError(str(exc)) from None

@@ -24,6 +24,7 @@ the measurement, so:
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -71,6 +72,7 @@ class TimeBase:
     measured: float  # the median of the vehicles' rates
     sigma: float  # its standard error
     rates: dict[int, float]  # vehicle id → its rate
+    window: float = math.nan  # wall s of samples behind the rates (the median vehicle's)
 
     def fields(self) -> dict[str, Any]:
         """The ``clock_rate`` event's fields (JSON: vehicle ids as keys)."""
@@ -79,6 +81,7 @@ class TimeBase:
             "measured": round(self.measured, 5),
             "sigma": round(self.sigma, 5),
             "rates": {str(v): round(r, 5) for v, r in self.rates.items()},
+            "window": round(self.window, 2),
             "source": SOURCE,
         }
 
@@ -125,9 +128,14 @@ def snap(measured: float, sigma: float, nominal: float | None) -> float:
 
 
 def settle(
-    rates: FloatArray, sigmas: FloatArray, ids: Sequence[int], expected: Expected | None
+    rates: FloatArray,
+    sigmas: FloatArray,
+    ids: Sequence[int],
+    expected: Expected | None,
+    window: float = math.nan,
 ) -> TimeBase:
-    """One time base for vehicles ``ids`` of these measured rates, or :class:`ClockError`."""
+    """One time base for vehicles ``ids`` of these measured rates (over ``window`` wall
+    seconds of samples), or :class:`ClockError`."""
     if not len(ids):
         raise ValueError("no vehicle to time")
     low, high = float(rates.min()), float(rates.max())
@@ -146,7 +154,7 @@ def settle(
         )
     nominal = expected.rate if expected is not None else None
     per_vehicle = {int(v): float(r) for v, r in zip(ids, rates, strict=True)}
-    return TimeBase(snap(measured, sigma, nominal), measured, sigma, per_vehicle)
+    return TimeBase(snap(measured, sigma, nominal), measured, sigma, per_vehicle, window)
 
 
 def timed(rates: ClockRates) -> BoolArray:
@@ -194,7 +202,8 @@ class Follower:
             previous = self.clock.speed
             sigma = float(np.median(rates.sigma[seen]))
             per_vehicle = {v: float(x) for v, x in zip(ids, r, strict=True)}
-            base = TimeBase(snap(fleet, sigma, None), fleet, sigma, per_vehicle)
+            window = float(np.median(rates.span[seen]))
+            base = TimeBase(snap(fleet, sigma, None), fleet, sigma, per_vehicle, window)
             self.clock.set_speed(base.speed)
             fields = {**base.fields(), "previous": previous, "reason": "drift"}
             events.append(("clock_rate", fields))

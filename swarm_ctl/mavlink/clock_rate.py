@@ -19,10 +19,10 @@ lower envelope of the samples, as skew is measured between network clocks (Moon,
 and Towsley, "Estimation and removal of clock skew from network delay measurements",
 1999): the window is cut into :data:`BINS` bins, each gives the sample that met the
 least delay (found with a first guess of the rate, the median slope of pairs half a
-window apart, and refined), and the rates between bins 0 and 2 and between 1 and 3 are
-two independent estimates. Late samples never bend the line, lost ones only thin the
-bins, a constant latency drops out, and the jitter left is that of the best sample of
-each bin: on loopback a few tens of µs over a window of seconds.
+window apart, and refined), and the rates from bin j to bin j + BINS/2 are BINS/2
+independent estimates, whose spread gives the standard error. Late samples never bend
+the line, lost ones only thin the bins, a constant latency drops out, and the jitter
+left is that of the best sample of each bin (figures: docs/vehicle-clock.md).
 """
 
 from __future__ import annotations
@@ -41,8 +41,8 @@ SAMPLES = 128  # per vehicle: 3.2 s of window at one sample per GAP
 GAP = 0.025  # wall s: at most one sample per vehicle this often
 MAX_AGE = 4.0  # wall s: older samples no longer count
 REBOOT_JUMP = 1.0  # vehicle s: a stamp this far back is a reboot (or the 49-day wrap)
-BINS = 4  # the window's bins, each giving its least-delayed sample
-ENVELOPE_ROUNDS = 3  # refinements of the rate that picks the least-delayed samples
+BINS = 8  # the window's bins, each giving its least-delayed sample (an even number)
+ENVELOPE_ROUNDS = 2  # refinements of the rate that picks the least-delayed samples
 STAMP_RESOLUTION = 0.001  # vehicle s: time_boot_ms, truncated (error σ = 1 ms / √12)
 
 
@@ -70,10 +70,11 @@ class StampLog:
         self.size = samples
         self.wall = np.zeros((n, samples))
         self.stamp = np.zeros((n, samples))
-        self.head = np.zeros(n, np.int64)  # where the next sample goes
-        self.count = np.zeros(n, np.int64)
-        self.slot = np.full(n, -math.inf)  # wall time the newest sample's slot began
-        self.last_stamp = np.full(n, -math.inf)
+        # per vehicle, as Python lists: add() runs for every position message received
+        self.head = [0] * n  # where the next sample goes
+        self.count = [0] * n
+        self.slot = [-math.inf] * n  # wall time the newest sample's slot began
+        self.last_stamp = [-math.inf] * n
 
     def add(self, i: int, wall: float, stamp: float) -> None:
         """Vehicle ``i`` stamped ``stamp`` (its s) on a message that arrived at ``wall``."""
@@ -83,12 +84,14 @@ class StampLog:
                 return  # a reordered datagram (or a repeat): not news of the clock
             self.count[i] = 0  # the vehicle rebooted: its old samples are another clock
             self.slot[i] = -math.inf
+        head = self.head[i]
         if wall - self.slot[i] < GAP:
-            k = (self.head[i] - 1) % self.size  # same slot: the later sample replaces it
+            k = head - 1 if head else self.size - 1  # same slot: the later sample replaces it
         else:
-            k = self.head[i]
-            self.head[i] = (k + 1) % self.size
-            self.count[i] = min(self.count[i] + 1, self.size)
+            k = head
+            self.head[i] = head + 1 if head + 1 < self.size else 0
+            if self.count[i] < self.size:
+                self.count[i] += 1
             self.slot[i] = wall
         self.wall[i, k] = wall
         self.stamp[i, k] = stamp
@@ -101,10 +104,11 @@ class StampLog:
         samples of the last ``max_age`` wall seconds (a contiguous run ending the row's
         filled part)."""
         k = np.arange(self.size)
-        order = (self.head[:, None] - self.count[:, None] + k) % self.size
+        head, count = np.array(self.head)[:, None], np.array(self.count)[:, None]
+        order = (head - count + k) % self.size
         wall = np.take_along_axis(self.wall, order, axis=1)
         stamp = np.take_along_axis(self.stamp, order, axis=1)
-        valid = (k < self.count[:, None]) & (wall >= now - max_age)
+        valid = (k < count) & (wall >= now - max_age)
         return wall, stamp, valid
 
     def rates(self, now: float, max_age: float = MAX_AGE) -> ClockRates:
@@ -119,10 +123,13 @@ def estimate(wall: FloatArray, stamp: FloatArray, valid: BoolArray) -> ClockRate
     first = np.argmax(valid, axis=1)
     rate = _pair_median(wall, stamp, count, first)
     sigma = np.full(len(rate), np.nan)
-    rows = np.flatnonzero((count >= 2 * BINS) & (rate > 0))
-    if len(rows):
+    enough = (count >= 2 * BINS) & (rate > 0)
+    if enough.all():  # the usual case: no copies
+        rate, sigma = _lower_envelope(wall, stamp, count, first, rate)
+    elif enough.any():
+        rows = np.flatnonzero(enough)
         rate[rows], sigma[rows] = _lower_envelope(
-            wall[rows], stamp[rows], valid[rows], count[rows], first[rows], rate[rows]
+            wall[rows], stamp[rows], count[rows], first[rows], rate[rows]
         )
     size = wall.shape[1]
     last = np.clip(first + count - 1, 0, size - 1)
@@ -140,7 +147,7 @@ def _pair_median(
 ) -> FloatArray:
     """The first guess: the median slope of split-halves pairs, sample k of the window's
     older half with sample k of its newer half (each sample in one pair)."""
-    n, size = wall.shape
+    size = wall.shape[1]
     half = count // 2
     j = np.arange(size // 2)
     in_pair = j[None, :] < half[:, None]
@@ -149,39 +156,43 @@ def _pair_median(
     d_wall = np.take_along_axis(wall, newer, 1) - np.take_along_axis(wall, older, 1)
     d_stamp = np.take_along_axis(stamp, newer, 1) - np.take_along_axis(stamp, older, 1)
     good = in_pair & (d_wall > 0)
-    slopes = np.where(good, d_stamp / np.where(good, d_wall, 1.0), np.nan)
-    rate = np.full(n, np.nan)
-    rows = np.flatnonzero(good.any(axis=1))
-    if len(rows):
-        rate[rows] = np.nanmedian(slopes[rows], axis=1)
-    return rate
+    slopes = np.sort(np.where(good, d_stamp / np.where(good, d_wall, 1.0), np.inf), axis=1)
+    pairs = good.sum(axis=1)  # the finite slopes come first, sorted
+    lo = np.take_along_axis(slopes, np.maximum(pairs - 1, 0)[:, None] // 2, 1)[:, 0]
+    hi = np.take_along_axis(slopes, (pairs // 2)[:, None], 1)[:, 0]
+    return np.where(pairs > 0, 0.5 * (lo + hi), np.nan)
 
 
 def _lower_envelope(
-    wall: FloatArray,
-    stamp: FloatArray,
-    valid: BoolArray,
-    count: IntArray,
-    first: IntArray,
-    rate: FloatArray,
+    wall: FloatArray, stamp: FloatArray, count: IntArray, first: IntArray, rate: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
-    """Rate and standard error through the least-delayed sample of each of BINS bins.
+    """Rate and standard error through the least-delayed sample of each of BINS bins
+    (consecutive runs of the valid samples, ``count`` from ``first``, at least 2 each).
 
     A sample arrives its latency after it was stamped, and latency is never negative:
     with the rate right, ``wall − stamp / rate`` is a constant plus the latency, and its
-    minimum in each bin is the sample that met the least delay. The rate between bins
-    0 and 2 and between bins 1 and 3 are two independent estimates; their mean is the
-    rate, half their difference its standard error (at least the 1 ms stamp's)."""
-    size = wall.shape[1]
-    k = np.arange(size)[None, :]
-    bins = np.where(valid, ((k - first[:, None]) * BINS) // count[:, None], -1)
+    minimum in each bin is the sample that met the least delay. The rates from bin j to
+    bin j + BINS/2 are BINS/2 independent estimates: their mean is the rate, their
+    standard error its (at least the stamps' truncation's)."""
+    n, size = wall.shape
+    width = -(-size // BINS)  # the longest a bin can be
+    b = np.arange(BINS)
+    start = first[:, None] + (b * count[:, None]) // BINS
+    end = first[:, None] + ((b + 1) * count[:, None]) // BINS
+    index = start[:, :, None] + np.arange(width)
+    inside = index < end[:, :, None]
+    flat = np.minimum(index, size - 1).reshape(n, -1)
+    w = np.take_along_axis(wall, flat, 1).reshape(n, BINS, width)
+    s = np.take_along_axis(stamp, flat, 1).reshape(n, BINS, width)
+    half = BINS // 2
     for _ in range(ENVELOPE_ROUNDS):
-        excess = np.where(valid, wall - stamp / rate[:, None], np.inf)
-        best = np.stack([np.argmin(np.where(bins == b, excess, np.inf), 1) for b in range(BINS)], 1)
-        w = np.take_along_axis(wall, best, 1)
-        s = np.take_along_axis(stamp, best, 1)
-        early = (s[:, 2] - s[:, 0]) / (w[:, 2] - w[:, 0])
-        late = (s[:, 3] - s[:, 1]) / (w[:, 3] - w[:, 1])
-        rate = 0.5 * (early + late)
-    quantum = STAMP_RESOLUTION / math.sqrt(12) / np.minimum(s[:, 2] - s[:, 0], s[:, 3] - s[:, 1])
-    return rate, np.maximum(0.5 * np.abs(early - late), quantum * rate)
+        excess = np.where(inside, w - s / rate[:, None, None], np.inf)
+        best = np.argmin(excess, axis=2)[:, :, None]
+        bw = np.take_along_axis(w, best, 2)[:, :, 0]
+        bs = np.take_along_axis(s, best, 2)[:, :, 0]
+        d_stamp = bs[:, half:] - bs[:, :half]
+        each = d_stamp / (bw[:, half:] - bw[:, :half])  # BINS/2 independent estimates
+        rate = each.mean(axis=1)
+    sigma = each.std(axis=1, ddof=1) / math.sqrt(half)
+    quantum = STAMP_RESOLUTION / math.sqrt(12) / d_stamp.min(axis=1)
+    return rate, np.maximum(sigma, quantum * rate)

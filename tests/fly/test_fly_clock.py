@@ -23,6 +23,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 import yaml
 
@@ -117,20 +118,24 @@ async def test_a_stub_at_speed_5_is_flown_in_its_own_time(tmp_path: Path) -> Non
     assert all(r == pytest.approx(5.0, rel=0.01) for r in rates.values()), rates
     arm = next(e for e in logged(log, "phase") if e.fields["phase"] == "arm")
     assert clock.t <= arm.t  # known before anything armed
-    w_connect = phase_wall(log, "connect")
+    w_window = clock.wall - clock.fields["window"]
     for sid in range(1, 6):  # each as its own stamps say, by least squares on all of them
-        truth = own_rate(log / "flight.tlog", sid, w_connect, clock.wall)
+        truth = own_rate(log / "flight.tlog", sid, w_window, clock.wall)
         assert rates[str(sid)] == pytest.approx(truth, rel=2e-3), (sid, truth)
     w0, w1 = phase_wall(log, "formation"), phase_wall(log, "hold")
     for system_id in range(1, 6):
         rate = setpoints_per_vehicle_second(log / "flight.tlog", system_id, w0, w1)
         assert rate == pytest.approx(CONTROL_RATE, rel=0.1), (system_id, rate)
     assert out.metrics["late_ticks"] <= 5
-    # the replay puts every packet on the flight's time, on both sides of the change of
-    # rate, within half a control period
-    fit = read_log(log).clock
+    # the replay puts the log on the flight's time on both sides of the change of rate:
+    # every event (ms wall stamps) where its t says, to within a control period (a
+    # controller descheduled between reading its clock and stamping is a few ms late)
+    replay = read_log(log)
+    fit = replay.clock
     assert fit.speeds == (1.0, pytest.approx(5.0, rel=0.003))
-    assert fit.residual < 0.5 / CONTROL_RATE
+    walls, ts = np.array([[e.wall, e.t] for e in replay.events]).T
+    off = np.abs(fit.vehicle(walls) - ts)  # the wall stamps are ms: 5 ms of vehicle time
+    assert np.median(off) < 0.01 and off.max() < 1 / CONTROL_RATE
 
 
 def never_armed(report: Path) -> bool:

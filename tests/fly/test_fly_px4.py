@@ -158,7 +158,7 @@ def assert_timed_as_px4_runs(log: Path, system_ids: list[int]) -> dict[str, Any]
     stamps over the same stretch of wall time (least squares on every one), and the
     clock run at the fleet's rate; returns the event's fields."""
     (event,) = [e for e in logged(log, "clock_rate") if e.fields["reason"] == "bring-up"]
-    w0 = phase_wall(log, "connect")
+    w0 = event.wall - event.fields["window"]
     for sid in system_ids:
         truth = own_rate(log / "flight.tlog", sid, w0, event.wall)
         assert event.fields["rates"][str(sid)] == pytest.approx(truth, rel=5e-3), sid

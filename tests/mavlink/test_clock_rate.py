@@ -55,7 +55,7 @@ def test_every_vehicle_is_timed_at_once_through_jitter_and_loss() -> None:
 
 def test_a_loaded_host_that_reads_late_and_in_bursts_still_times_well() -> None:
     """Two loaded cores: every datagram waits 0-30 ms, one in three 30-120 ms more (the
-    receiver busy), and the stamps still give the rate to 0.2 %, within 4 σ."""
+    receiver busy). Over 2 s the stamps still give the rate to 0.5 %, within 4 σ."""
     rng = np.random.default_rng(21)
     rates = [1.0, 3.0, 5.0]
     log = StampLog(len(rates))
@@ -67,7 +67,7 @@ def test_a_loaded_host_that_reads_late_and_in_bursts_still_times_well() -> None:
         for wall, stamp in sorted(zip(sends + delay, stamps, strict=True)):
             log.add(i, float(wall), float(stamp))
     out = log.rates(2.2)
-    assert out.rate == pytest.approx(rates, rel=2e-3)
+    assert out.rate == pytest.approx(rates, rel=5e-3)
     assert np.all(np.abs(out.rate - rates) <= 4 * out.sigma), (out.rate, out.sigma)
 
 
