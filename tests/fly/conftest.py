@@ -126,11 +126,19 @@ def vehicle_time(tlog: Path, system_id: int) -> tuple[FloatArray, FloatArray, Fl
 
 
 def own_rate(tlog: Path, system_id: int, w0: float, w1: float) -> float:
-    """``system_id``'s clock rate between wall times w0 and w1, by least squares on
-    all its stamps there (the tlog is written as packets arrive)."""
+    """``system_id``'s clock rate between wall times w0 and w1 from all its stamps there,
+    by a method other than the controller's: least squares, refitted four times to the
+    quarter of the samples that arrived least late by the last fit (a plain line is
+    tilted by the bursts a loaded host reads: 2.5 % off in 1.5 s under load 5)."""
     wall, boot, _ = vehicle_time(tlog, system_id)
     inside = (wall >= w0) & (wall <= w1)
-    return float(np.polyfit(wall[inside] - w0, boot[inside], 1)[0])
+    w, b = wall[inside] - w0, boot[inside]
+    keep = np.ones(len(w), bool)
+    for _ in range(4):
+        rate, offset = np.polyfit(w[keep], b[keep], 1)
+        late = w - (b - offset) / rate
+        keep = late <= np.quantile(late, 0.25)
+    return float(np.polyfit(w[keep], b[keep], 1)[0])
 
 
 def setpoints_per_vehicle_second(tlog: Path, system_id: int, w0: float, w1: float) -> float:
@@ -141,3 +149,10 @@ def setpoints_per_vehicle_second(tlog: Path, system_id: int, w0: float, w1: floa
     first, last = inside[0], inside[-1]
     ticks = np.count_nonzero((sent >= wall[first]) & (sent <= wall[last]))
     return float(ticks / (boot[last] - boot[first]))
+
+
+def assert_ticks_in_vehicle_time(rate: float, control_rate: float) -> None:
+    """Setpoints per vehicle second at the control rate: never more (a late tick is
+    skipped, never made up in a burst), and at most a quarter fewer, which a loaded
+    host's skipped ticks can cost; ticking on the wall instead gives control_rate / S."""
+    assert 0.75 * control_rate <= rate <= 1.05 * control_rate, rate

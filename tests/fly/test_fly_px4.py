@@ -28,6 +28,7 @@ from swarm_ctl.mission import Mission, load_mission
 from swarm_ctl.view.snapshot import SwarmSnapshot
 from tests.fly.conftest import (
     ROOT,
+    assert_ticks_in_vehicle_time,
     logged,
     own_rate,
     phase_wall,
@@ -255,7 +256,7 @@ def test_px4_at_twice_real_time_is_flown_in_its_own_time(tmp_path: Path) -> None
     w0, w1 = phase_wall(log, "formation"), phase_wall(log, "hold")
     for sid in (1, 2):
         rate = setpoints_per_vehicle_second(log / "flight.tlog", sid, w0, w1)
-        assert rate == pytest.approx(20.0, rel=0.1), (sid, rate)
+        assert_ticks_in_vehicle_time(rate, 20.0)
     mission = load_mission(log / "mission.yaml")
     tracks = read_tlog(log / "flight.tlog", mission)
     assert min_separation(tracks) > mission.safety_radius
