@@ -239,9 +239,10 @@ async def test_a_clock_that_slows_in_flight_is_followed(tmp_path: Path) -> None:
         out = flight.result()
     assert out.result.ok, out.result.reason
     events = logged(log, "clock_rate")
-    for e in events:  # each rate taken is the stub's over the samples behind it
+    for e in events:  # each rate taken is the stub's over the samples behind it (to the
+        # 2 % a poll's view of the stub's time allows: it is read between its ticks)
         stub_rate = truth.rate(e.wall - e.fields["window"], e.wall)
-        assert e.fields["speed"] == pytest.approx(stub_rate, rel=5e-3), (e.fields, stub_rate)
+        assert e.fields["speed"] == pytest.approx(stub_rate, rel=0.02), (e.fields, stub_rate)
     assert events[0].fields["reason"] == "bring-up"
     assert events[0].fields["speed"] == pytest.approx(4.0, rel=0.02)
     (moved,) = [e for e in events if e.wall > changed]  # once, to the new rate, not a blend
