@@ -192,28 +192,12 @@ async def test_a_named_speed_the_vehicles_do_not_run_at_is_refused(tmp_path: Pat
     assert never_armed(report)
 
 
-class StubTime:
-    """The in-process stub's own time against the wall, sampled as the test polls: the
-    truth its rate is judged by (the stub slows its time when its loop lags, as it may
-    on a loaded host, where it shares one event loop with the controller)."""
-
-    def __init__(self, stub: Stub) -> None:
-        self.stub = stub
-        self.samples: list[tuple[float, float]] = []
-
-    def sample(self) -> None:
-        self.samples.append((time.time(), self.stub.sim_time))
-
-    def rate(self, w0: float, w1: float) -> float:
-        """Stub seconds per wall second between wall times w0 and w1 (interpolated)."""
-        wall, sim = np.array(self.samples).T
-        return float((np.interp(w1, wall, sim) - np.interp(w0, wall, sim)) / (w1 - w0))
-
-
 async def test_a_clock_that_slows_in_flight_is_followed(tmp_path: Path) -> None:
     """The vehicles' clock goes from 4× to 2.5× the wall in the formation (a simulator
     that can no longer keep up): the controller moves its clock to 2.5× (an event says
-    so, once) and still flies 20 ticks a second of the vehicles' time, to the end."""
+    so, once) and still flies 20 ticks a second of the vehicles' time, to the end. (The
+    stub shares this process's event loop, so on a loaded host its time may lag 4× at
+    bring-up: every rate taken is checked against the stub's own stamps.)"""
     base = next_base(5)
     path = linked_mission(tmp_path, base, telemetry_rates=LEAN_RATES)
     config = StubConfig(base_port=base, speed=4.0, tick=0.0025, mission=load_stub_mission(path))
@@ -222,27 +206,20 @@ async def test_a_clock_that_slows_in_flight_is_followed(tmp_path: Path) -> None:
     # the stub runs in this process, so that it does not slow the stub's time
     await asyncio.to_thread(Controller(load_mission(path).control_params).warm_up)
     async with Stub(config) as stub:
-        truth = StubTime(stub)
         flight = asyncio.create_task(fly_links(path, log))
         while not (log / "events.jsonl").exists() or not [
             e for e in logged(log, "phase") if e.fields["phase"] == "formation"
         ]:
             assert not flight.done(), flight.result().result.reason
-            truth.sample()
             await asyncio.sleep(0.05)  # polling the log another task writes
-        truth.sample()
         stub.clock.speed = 2.5  # from now on its time runs at 2.5× the wall
         changed = time.time()
-        while not flight.done():
-            truth.sample()
-            await asyncio.sleep(0.05)  # sampling the stub's time until the flight ends
-        out = flight.result()
+        out = await flight
     assert out.result.ok, out.result.reason
     events = logged(log, "clock_rate")
-    for e in events:  # each rate taken is the stub's over the samples behind it (to the
-        # 2 % a poll's view of the stub's time allows: it is read between its ticks)
-        stub_rate = truth.rate(e.wall - e.fields["window"], e.wall)
-        assert e.fields["speed"] == pytest.approx(stub_rate, rel=0.02), (e.fields, stub_rate)
+    for e in events:  # each rate taken is the stub's own over the samples behind it
+        stub_rate = own_rate(log / "flight.tlog", 1, e.wall - e.fields["window"], e.wall)
+        assert e.fields["speed"] == pytest.approx(stub_rate, rel=5e-3), (e.fields, stub_rate)
     assert events[0].fields["reason"] == "bring-up"
     assert events[0].fields["speed"] == pytest.approx(4.0, rel=0.02)
     (moved,) = [e for e in events if e.wall > changed]  # once, to the new rate, not a blend
