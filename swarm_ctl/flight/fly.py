@@ -79,13 +79,6 @@ def _links(mission: Mission, base_port: int) -> list[Link]:
     return [default_link(i, base_port) for i in range(mission.vehicles.n)]
 
 
-def expected_rate(speed: float | None) -> Expected | None:
-    """The clock rate ``--sitl-speed`` names, if any: the flight checks it is met."""
-    if speed is None:
-        return None
-    return Expected(speed, f"--sitl-speed {speed:g}")
-
-
 @contextlib.asynccontextmanager
 async def _vehicles(
     mission: Mission, opts: FlyOptions, px4: Px4Sitl | None
@@ -110,10 +103,13 @@ async def _vehicles(
 
 
 def _expected(mission: Mission, opts: FlyOptions) -> Expected | None:
-    """The rate the vehicles' clocks must show: the simulator's we start (1 unless
-    ``--sitl-speed``), or what ``--sitl-speed`` says of the mission's own links."""
-    if mission.links()[0] is not None or opts.sitl_speed is not None:
-        return expected_rate(opts.sitl_speed)
+    """The rate the vehicles' clocks must show (the flight checks it before arming):
+    ``--sitl-speed``'s, else the simulator's we start (1), else none (the mission's
+    links: whatever rate the vehicles agree on)."""
+    if opts.sitl_speed is not None:
+        return Expected(opts.sitl_speed, f"--sitl-speed {opts.sitl_speed:g}")
+    if mission.links()[0] is not None:
+        return None
     return Expected(1.0, "--sitl-speed 1 (the default)")
 
 

@@ -169,8 +169,9 @@ class FleetState:
         self.local[i] = (msg.x, msg.y, msg.z)
         self.local_vel[i] = (msg.vx, msg.vy, msg.vz)
         self.local_heard[i] = now
-        self.boot_s[i] = msg.time_boot_ms / 1000.0
-        self.stamps.add(i, time.monotonic(), self.boot_s[i])
+        boot = msg.time_boot_ms / 1000.0
+        self.boot_s[i] = boot
+        self.stamps.add(i, time.monotonic(), boot)
 
     def _home(self, i: int, msg: Any, now: float) -> None:
         if self.origin_source[i] == ORIGIN_REPORTED:
