@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -113,16 +114,31 @@ def vehicle_time(tlog: Path, system_id: int) -> tuple[FloatArray, FloatArray, Fl
     """From the tlog: the wall stamps and ``time_boot_ms`` (s) of ``system_id``'s
     LOCAL_POSITION_NED, and the wall stamps of our setpoints to it. The vehicle's own
     stamps say how much of its time passed, whatever the controller's clock believed."""
-    walls, boots, sent = [], [], []
-    mlog = mavutil.mavlink_connection(str(tlog))
+    walls, boots, sent = _stamps(str(tlog), tlog.stat().st_size)
+    return (
+        np.array(walls.get(system_id, [])),
+        np.array(boots.get(system_id, [])),
+        np.array(sent.get(system_id, [])),
+    )
+
+
+@functools.lru_cache(maxsize=4)
+def _stamps(
+    tlog: str, size: int
+) -> tuple[dict[int, list[float]], dict[int, list[float]], dict[int, list[float]]]:
+    """Every system's stamps, read once per tlog (pymavlink: a reader we did not write)."""
+    walls: dict[int, list[float]] = {}
+    boots: dict[int, list[float]] = {}
+    sent: dict[int, list[float]] = {}
+    mlog = mavutil.mavlink_connection(tlog)
     types = ["LOCAL_POSITION_NED", "SET_POSITION_TARGET_LOCAL_NED"]
     while (msg := mlog.recv_match(type=types)) is not None:
-        if msg.get_type() == "LOCAL_POSITION_NED" and msg.get_srcSystem() == system_id:
-            walls.append(msg._timestamp)
-            boots.append(msg.time_boot_ms / 1000.0)
-        elif msg.get_srcSystem() == GCS_SYSTEM_ID and msg.target_system == system_id:
-            sent.append(msg._timestamp)
-    return np.array(walls), np.array(boots), np.array(sent)
+        if msg.get_type() == "LOCAL_POSITION_NED":
+            walls.setdefault(msg.get_srcSystem(), []).append(msg._timestamp)
+            boots.setdefault(msg.get_srcSystem(), []).append(msg.time_boot_ms / 1000.0)
+        elif msg.get_srcSystem() == GCS_SYSTEM_ID:
+            sent.setdefault(msg.target_system, []).append(msg._timestamp)
+    return walls, boots, sent
 
 
 def own_rate(tlog: Path, system_id: int, w0: float, w1: float) -> float:
