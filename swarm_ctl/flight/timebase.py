@@ -5,7 +5,7 @@ control period, every timeout, the hold time and the formation timeout are vehic
 seconds. How many vehicle seconds a wall second holds is what the vehicles' own stamps
 say (:mod:`swarm_ctl.mavlink.clock_rate`): 1 for aircraft, S for the stub at ``--speed S``,
 about S for PX4 SITL with ``PX4_SIM_SPEED_FACTOR=S`` (SIH's lockstep loop falls a little
-short: 0.99 at 1, 4.75 at 5 measured here). Nothing the controller is told can replace
+short: 0.98-0.99 at 1, 1.94-1.95 at 2, 4.75 at 5 measured here). Nothing the controller is told can replace
 the measurement, so:
 
 - :func:`settle`, before anything arms: vehicles whose rates differ by more than
@@ -70,7 +70,7 @@ class TimeBase:
 
     speed: float
     measured: float  # the median of the vehicles' rates
-    sigma: float  # its standard error
+    sigma: float  # the vehicles' median standard error
     rates: dict[int, float]  # vehicle id → its rate
     window: float = math.nan  # wall s of samples behind the rates (the median vehicle's)
 
