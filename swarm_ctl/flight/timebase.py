@@ -5,8 +5,8 @@ control period, every timeout, the hold time and the formation timeout are vehic
 seconds. How many vehicle seconds a wall second holds is what the vehicles' own stamps
 say (:mod:`swarm_ctl.mavlink.clock_rate`): 1 for aircraft, S for the stub at ``--speed S``,
 about S for PX4 SITL with ``PX4_SIM_SPEED_FACTOR=S`` (SIH's lockstep loop falls a little
-short: 0.98-0.99 at 1, 1.94-1.95 at 2, 4.75 at 5 measured here). Nothing the controller is told can replace
-the measurement, so:
+short: 0.98-0.99 at 1, 1.94-1.95 at 2, 4.75 at 5 measured here). Nothing the controller
+is told can replace the measurement, so:
 
 - :func:`settle`, before anything arms: vehicles whose rates differ by more than
   :data:`AGREE_TOLERANCE` cannot share one time base, and a rate the operator named
