@@ -32,6 +32,7 @@ from sitl_stub.server import Stub, StubConfig
 from swarm_ctl.control import Controller
 from swarm_ctl.flight.embedded_stub import resolved_mission
 from swarm_ctl.flight.fly import FlyOptions, FlyOutcome, fly
+from swarm_ctl.flight.outcome import Exit
 from swarm_ctl.mission import load_mission
 from swarm_ctl.view.replay_log import read_log
 from tests.fly.conftest import (
@@ -167,10 +168,10 @@ def test_clocks_that_disagree_are_refused_before_anything_arms(tmp_path: Path) -
             timeout=120,
             env={**os.environ, "PYTHONUNBUFFERED": "1"},
         )
-    assert done.returncode == 1
+    assert done.returncode == Exit.NOT_STARTED  # nothing took off
     assert "Traceback" not in done.stderr
     (line,) = [x for x in done.stderr.splitlines() if "clocks disagree" in x]
-    assert line.startswith("mission line_formation: aborted in phase abort: ")
+    assert line.startswith("mission line_formation: not started: ")
     assert "vehicle 1 at 1.00×, vehicle 2 at 3.00×" in line, line
     assert never_armed(slow) and never_armed(fast)
     assert not logged(log, "clock_rate")
