@@ -17,6 +17,7 @@ from .geo import parse_home
 from .links import PX4_LAST_OWN_PORT_INSTANCE
 from .mission_file import MissionError, load
 from .server import Stub, StubConfig
+from .signing import read_key_file, wall_timestamp
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -105,6 +106,14 @@ def _parser() -> argparse.ArgumentParser:
         "tick, so at --speed S a 100 Hz stream runs at 100/S Hz of sim time "
         "unless the tick is shortened",
     )
+    parser.add_argument(
+        "--signing-key-file",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="start every vehicle with this MAVLink 2 signing key, as PX4 with a key file: "
+        "64 hex digits, 32 raw bytes or PX4's 40-byte key file, mode 600",
+    )
     parser.add_argument("--report", type=Path, default=None, help="write a JSON summary on exit")
     parser.add_argument(
         "--duration", type=float, default=None, help="stop after this many simulated seconds"
@@ -138,6 +147,13 @@ def config_from_args(args: argparse.Namespace) -> StubConfig:
         raise SystemExit("sitl-stub: --shared-port must be a port number in 1..65535")
     if args.vehicles is None and mission is None:
         raise SystemExit("sitl-stub: give --vehicles N or --mission FILE")
+    key, stamp = None, 0
+    if args.signing_key_file is not None:
+        try:
+            key, stored = read_key_file(args.signing_key_file)
+        except ValueError as exc:
+            raise SystemExit(f"sitl-stub: --signing-key-file: {exc}") from exc
+        stamp = max(stored, wall_timestamp())
     try:
         rates = {telemetry.stream_id(name): hz for name, hz in _pairs(args.rate, "rate")}
         faults = FaultPlan(args.drop, args.latency, list(args.kill), list(args.battery_fail))
@@ -158,6 +174,8 @@ def config_from_args(args: argparse.Namespace) -> StubConfig:
         params=dict(_pairs(args.param, "param")),
         faults=faults,
         tick=args.tick,
+        signing_key=key,
+        signing_timestamp=stamp,
     )
 
 
@@ -184,9 +202,10 @@ async def run(config: StubConfig, report: Path | None, duration: float | None) -
         # pymavlink) out of the collector's full passes, which would stall every vehicle.
         gc.collect()
         gc.freeze()
+        signed = ", signing" if config.signing_key is not None else ""
         print(
             f"sitl-stub: {stub.n} vehicles up, sending to {_wiring(config, stub.n)}, "
-            f"speed {config.speed:g}x",
+            f"speed {config.speed:g}x{signed}",
             flush=True,
         )
         while not stop.is_set() and stub.running:

@@ -19,6 +19,7 @@ from .commands import CommandHandler
 from .dynamics import Kin
 from .modes import Mode, split_custom_mode
 from .param_protocol import ParamProtocol
+from .signing import is_blank
 from .vehicle_config import VehicleConfig
 
 Handler = Callable[[Any, tuple[int, int], float], list[Action]]
@@ -97,7 +98,8 @@ class Receiver:
             text = "Signing key not changed: vehicle armed"
             return [status_text(mavlink2.MAV_SEVERITY_CRITICAL, text)]
         key = bytes(msg.secret_key)
-        self.commander.log.add(now, "signing key installed" if any(key) else "signing off")
+        off = is_blank(key, int(msg.initial_timestamp))
+        self.commander.log.add(now, "signing off" if off else "signing key installed")
         return [SetSigning(key, int(msg.initial_timestamp))]
 
     def _timesync(self, msg: Any, sender: tuple[int, int], now: float) -> list[Action]:

@@ -13,6 +13,10 @@ Schema (distances in metres, times in simulated seconds)::
       armed, mode ("OFFBOARD", "AUTO.LOITER", ...), killed, battery (0..1)
       setpoints_dropped                   setpoints that failed PX4's rules
       setpoints_accepted                  valid setpoints (each a proof of life)
+      signing                             true while a signing key is installed
+      handled_from {"SYS/COMP": {MSG: n}} messages it acted on, by sender (signature
+                                          checks passed)
+      refused_from {"SYS/COMP": n}        messages its signature check refused
       log [{t, event}]                    modes, arming, failsafes, faults
     collisions[]: {kind "vehicle"|"obstacle", a sysid, b sysid|obstacle index,
                    t_start, t_end (null while in contact), min_distance}
@@ -68,6 +72,14 @@ def vehicles(stub: Stub) -> list[dict[str, Any]]:
                 "battery": round(vehicle.battery.charge, 4),
                 "setpoints_dropped": vehicle.setpoints_dropped,
                 "setpoints_accepted": vehicle.setpoints_accepted,
+                "signing": stub.encoder.signing[i] is not None,
+                "handled_from": {
+                    f"{sys}/{comp}": dict(counts)
+                    for (sys, comp), counts in sorted(stub.handled_from[i].items())
+                },
+                "refused_from": {
+                    f"{sys}/{comp}": n for (sys, comp), n in sorted(stub.refused_from[i].items())
+                },
                 "log": [{"t": entry.t, "event": entry.event} for entry in vehicle.log],
             }
         )

@@ -11,6 +11,7 @@ telemetry, and ground truth (``collisions``, ``report``).
 from __future__ import annotations
 
 import math
+from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -28,7 +29,7 @@ from .links import Address, Links, target_ports
 from .mission_file import MissionInfo, StartSpec, grid_starts
 from .params import ParamStore
 from .receiver import Receiver
-from .signing import UNSIGNED_ALLOWED, Signing
+from .signing import UNSIGNED_ALLOWED, Signing, is_blank
 from .vehicle import Vehicle, VehicleConfig
 from .wire import Incoming, parse_datagram
 
@@ -56,6 +57,10 @@ class StubConfig:
     faults: FaultPlan = field(default_factory=FaultPlan)
     tick: float = 0.01  # wall seconds between ticks (caps every stream at one per tick)
     target_host: str = "127.0.0.1"
+    #: every vehicle starts with this MAVLink 2 signing key (PX4 booting with a key
+    #: file), its signing clock at ``signing_timestamp`` (10 µs units since 2015)
+    signing_key: bytes | None = None
+    signing_timestamp: int = 0
 
     def starts(self) -> tuple[StartSpec, ...]:
         """Start positions and system ids (mission file, else a 5 m grid)."""
@@ -106,6 +111,15 @@ class Stub:
             self.n, {**rates, **config.rate_overrides}, np.random.default_rng(config.seed)
         )
         self.encoder = telemetry.Encoder(self.vehicles, roster.origins)
+        if config.signing_key is not None:
+            for i in range(self.n):
+                self.encoder.signing[i] = Signing(config.signing_key, config.signing_timestamp, 0.0)
+        #: per vehicle, (system, component) → message name → messages it acted on
+        #: (signature checks passed); and → messages its signature check refused
+        self.handled_from: list[dict[tuple[int, int], Counter[str]]] = [
+            defaultdict(Counter) for _ in range(self.n)
+        ]
+        self.refused_from: list[Counter[tuple[int, int]]] = [Counter() for _ in range(self.n)]
         mission = config.mission
         self.collisions = CollisionMonitor(
             roster.sysids,
@@ -292,9 +306,9 @@ class Stub:
                 frames.append(self.encoder.build(i, action.msgid, self.snapshot))
             elif isinstance(action, SetSigning):
                 self.encoder.signing[i] = (
-                    Signing(action.key, action.initial_timestamp, self.sim_time)
-                    if any(action.key)
-                    else None
+                    None
+                    if is_blank(action.key, action.initial_timestamp)
+                    else Signing(action.key, action.initial_timestamp, self.sim_time)
                 )
         if frames and not self.link_faults.killed[i]:
             self.links.send(i, frames)
@@ -310,10 +324,12 @@ class Stub:
         traffic = self.links.traffic
         try:
             for incoming in parse_datagram(data, HANDLED):
+                sender_id = (incoming.src_sys, incoming.src_comp)
                 if signing is not None and not _signature_accepted(signing, incoming):
                     traffic.unsigned_dropped += 1
+                    self.refused_from[i][sender_id] += 1
                     continue
-                sender_id = (incoming.src_sys, incoming.src_comp)
+                self.handled_from[i][sender_id][incoming.msg.get_type()] += 1
                 actions = vehicle.handle(
                     incoming.msg, sender_id, self.sim_time, self.snapshot.kin(i)
                 )

@@ -1,17 +1,28 @@
 """MAVLink 2 message signing, as PX4 enforces it once a key is installed.
 
-A GCS installs a key with SETUP_SIGNING (refused while armed). From then on the vehicle
-signs what it sends and accepts only correctly signed messages, except HEARTBEAT,
-RADIO_STATUS, ADSB_VEHICLE and COLLISION. A signature is the first 6 bytes of
-SHA-256(key + frame up to the signature's timestamp); timestamps (10 µs units since
-2015-01-01) must increase per (link id, system, component), and a new stream more than
-60 s behind the vehicle's own timestamp is rejected (replay protection).
+PX4 (``src/modules/mavlink/mavlink_sign_control.cpp``, ``docs/en/mavlink/message_signing.md``)
+starts with the key of its key file, or a GCS installs one with SETUP_SIGNING (refused
+while armed; once a key is active, only a correctly signed SETUP_SIGNING changes it, and
+an all-zero key with a zero timestamp turns signing off). From then on the vehicle signs
+what it sends and accepts only correctly signed messages, except HEARTBEAT,
+RADIO_STATUS, ADSB_VEHICLE and COLLISION (``unsigned_messages``). A signature is the
+first 6 bytes of SHA-256(key + frame up to the signature's timestamp); timestamps (10 µs
+units since 2015-01-01) must increase per (link id, system, component), and a new stream
+more than 60 s behind the vehicle's own timestamp is rejected (replay protection).
+
+``sitl-stub --signing-key-file FILE`` is PX4 booting with a key file: every vehicle
+starts with the key (:func:`read_key_file` for the formats), its signing clock at the
+wall clock (or the file's stored timestamp, if later) and running with simulated time.
 """
 
 from __future__ import annotations
 
 import hashlib
+import os
+import stat
 import struct
+import time
+from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -26,7 +37,53 @@ UNSIGNED_ALLOWED = frozenset(
 NEW_STREAM_WINDOW = 6_000_000  # 60 s in 10 µs units
 SIGNATURE_LEN = mavlink2.MAVLINK_SIGNATURE_BLOCK_LEN  # link id, 6-byte timestamp, 6-byte hash
 MIN_FRAME_LEN = 12  # MAVLink 2 header (10) and CRC (2)
+KEY_LEN = 32
+PX4_KEY_FILE_LEN = 40  # PX4's mavlink-signing-key.bin: the key, then a uint64 timestamp
+SIGNING_EPOCH = 1_420_070_400  # 2015-01-01 00:00 UTC in Unix seconds
 _TS = struct.Struct("<Q")
+
+
+def read_key_file(path: str | Path) -> tuple[bytes, int]:
+    """(key, stored timestamp) from a key file: 64 hexadecimal digits, 32 raw bytes or
+    PX4's 40-byte key file. ValueError naming the file if it cannot be used: missing,
+    readable or writable by its group or others, or not a key (all zeros included)."""
+    path = Path(path)
+    try:
+        mode = os.stat(path).st_mode
+        if mode & (stat.S_IRWXG | stat.S_IRWXO):
+            raise ValueError(
+                f"{path}: permissions {stat.S_IMODE(mode):04o} are too open for a signing "
+                f"key (chmod 600 {path})"
+            )
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read: {exc.strerror}") from None
+    if len(data) == KEY_LEN:
+        key, stored = data, 0
+    elif len(data) == PX4_KEY_FILE_LEN:
+        key, stored = data[:KEY_LEN], int.from_bytes(data[KEY_LEN:], "little")
+    else:
+        try:
+            key, stored = bytes.fromhex(data.strip().decode("ascii")), 0
+        except (UnicodeDecodeError, ValueError):
+            key, stored = b"", 0
+    if len(key) != KEY_LEN or not any(key):
+        raise ValueError(
+            f"{path}: not a signing key: 64 hexadecimal digits, 32 raw bytes or PX4's "
+            f"40-byte key file, not all zeros"
+        )
+    return key, stored
+
+
+def wall_timestamp() -> int:
+    """Now on the signing clock: 10 µs units since 2015-01-01 UTC."""
+    return int((time.time() - SIGNING_EPOCH) * 100_000)
+
+
+def is_blank(key: bytes, initial_timestamp: int) -> bool:
+    """A SETUP_SIGNING that turns signing off: all-zero key and zero timestamp (PX4's
+    ``new_key_blank``)."""
+    return initial_timestamp == 0 and not any(key)
 
 
 class Signing:

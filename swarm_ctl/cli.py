@@ -28,6 +28,7 @@ from swarm_ctl.mavlink.links import SITL_BASE_PORT
 from swarm_ctl.mission import Mission, MissionError, load_mission
 
 if TYPE_CHECKING:
+    from swarm_ctl.mavlink.signing import SigningKey
     from swarm_ctl.view.mqtt import BrokerUrl
     from swarm_ctl.view.serialize import Mode
     from swarm_ctl.view.viewer import Viewer
@@ -106,6 +107,30 @@ mqtt_ca_option = click.option(
 no_live_option = click.option(
     "--no-live", is_flag=True, help="Plain progress lines instead of a live table."
 )
+signing_key_option = click.option(
+    "--signing-key-file",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="MAVLink 2 signing key (64 hex digits, 32 raw bytes or PX4's key file; mode 600): "
+    "sign everything, hear only what is signed (default: the mission's "
+    "security.signing_key_file, if any).",
+)
+
+
+def _signing_key(option: str | None, mission_path: str, mission: Mission) -> SigningKey | None:
+    """The signing key ``--signing-key-file`` or the mission names, or None; a key file
+    that cannot be used ends the command with one line naming it (never the key)."""
+    from swarm_ctl.mavlink.signing import KeyFileError, read_key_file
+
+    path = option or mission.security.signing_key_file
+    if path is None:
+        return None
+    where = "--signing-key-file" if option else f"{mission_path}: security.signing_key_file"
+    try:
+        return read_key_file(path)
+    except KeyFileError as exc:
+        click.echo(f"{where}: {exc}", err=True)
+        sys.exit(EXIT_BAD_INPUT)
 
 
 def dashboard_options(f: Callable[..., Any]) -> Callable[..., Any]:
@@ -216,6 +241,7 @@ def _dashboard(
     default=None,
     help="PX4 SITL bundle folder holding px4_sitl_sih.tar.gz (default: $SWARM_CTL_PX4_BUNDLE).",
 )
+@signing_key_option
 @no_live_option
 @dashboard_options
 @mqtt_options
@@ -227,6 +253,7 @@ def fly(
     stub_args: tuple[str, ...],
     sitl: str | None,
     px4_bundle: str | None,
+    signing_key_file: str | None,
     no_live: bool,
     dashboard_at: Listen | None,
     token_file: str | None,
@@ -244,6 +271,7 @@ def fly(
 
     loaded = _load_or_exit(mission)
     broker = _broker(mqtt_url or loaded.telemetry.mqtt, mqtt_ca)
+    key = _signing_key(signing_key_file, mission, loaded)
     _announce_compile()
     stamp = time.strftime("%Y%m%d-%H%M%S")
     out = Path(log_dir) if log_dir else Path("runs") / "fly" / f"{loaded.name}-{stamp}"
@@ -261,6 +289,7 @@ def fly(
         + _publisher(broker, loaded, "fly", relay),
         operator=operator,
         relay=relay,
+        signing_key=key,
     )
     try:
         outcome = asyncio.run(fly_mission(loaded, Path(mission), opts))
@@ -298,6 +327,7 @@ def fly(
 @click.option(
     "--duration", type=click.FloatRange(min=0.0, min_open=True), default=None, help="Seconds."
 )
+@signing_key_option
 @no_live_option
 @dashboard_options
 @mqtt_options
@@ -308,6 +338,7 @@ def watch(
     allow_commands: bool,
     log_dir: str | None,
     duration: float | None,
+    signing_key_file: str | None,
     no_live: bool,
     dashboard_at: Listen | None,
     token_file: str | None,
@@ -325,6 +356,7 @@ def watch(
 
     loaded = _load_or_exit(mission)
     broker = _broker(mqtt_url or loaded.telemetry.mqtt, mqtt_ca)
+    key = _signing_key(signing_key_file, mission, loaded)
     try:
         vehicle_links = watch_links(loaded, links)
     except LinkError as exc:
@@ -346,6 +378,7 @@ def watch(
         log_dir=Path(log_dir) if log_dir else None,
         mission_path=Path(mission),
         operator=operator,
+        signing_key=key,
     )
     try:
         outcome = asyncio.run(watch_mission(loaded, vehicle_links, opts))

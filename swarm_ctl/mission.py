@@ -346,6 +346,17 @@ class Telemetry(_Model):
         return value
 
 
+class Security(_Model):
+    """Who the vehicles listen to (``docs/security.md``).
+
+    ``signing_key_file``: MAVLink 2 signing with the key in this file (a path relative
+    to the mission file, or absolute; the key itself never goes in a mission). The
+    file is read when a flight starts, never by :func:`load_mission`.
+    """
+
+    signing_key_file: Annotated[str, Field(min_length=1)] | None = None
+
+
 class Simulation(_Model):
     """Fast-simulator settings."""
 
@@ -372,6 +383,7 @@ class Mission(_Model):
     safety_radius: Positive = 1.0
     simulation: Simulation = Simulation()
     telemetry: Telemetry = Telemetry()
+    security: Security = Security()
 
     @model_validator(mode="after")
     def _consistent(self) -> Mission:
@@ -592,4 +604,13 @@ def load_mission(path: str | Path) -> Mission:
     problems = _start_problems(path, mission)
     if problems:
         raise MissionError(problems)
-    return mission
+    return _resolve_paths(path, mission)
+
+
+def _resolve_paths(path: Path, mission: Mission) -> Mission:
+    """File names in the mission, relative to the mission file's folder."""
+    key_file = mission.security.signing_key_file
+    if key_file is None or Path(key_file).is_absolute():
+        return mission
+    resolved = Security(signing_key_file=str(path.parent / key_file))
+    return mission.model_copy(update={"security": resolved})

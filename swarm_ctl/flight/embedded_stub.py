@@ -40,6 +40,9 @@ class StubOptions:
     extra_args: list[str] = field(default_factory=list)  # fault injection, rates
     shared_port: int | None = None  # every vehicle sends to this port (one shared link)
     px4_ports: bool = False  # PX4 SITL's ports: base + i, every vehicle past 9 to base + 9
+    #: the stub's vehicles start with this signing key (the file, never the key, is
+    #: passed: the stub reads it itself)
+    signing_key_file: Path | None = None
 
     def wiring_args(self) -> list[str]:
         """The stub's arguments for where its vehicles send."""
@@ -133,6 +136,7 @@ class EmbeddedStub:
             # 10 ms of *vehicle* time so its physics and rates do not depend on speed
             "--tick",
             f"{max(0.0005, 0.01 / max(o.speed, 1.0)):.6f}",
+            *(["--signing-key-file", str(o.signing_key_file)] if o.signing_key_file else []),
             *o.extra_args,
         ]
 

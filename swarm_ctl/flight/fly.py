@@ -27,6 +27,7 @@ from swarm_ctl.flight.relay import EventRelay
 from swarm_ctl.flight.sequence import Flight
 from swarm_ctl.flight.signals import stop_on_signals
 from swarm_ctl.mavlink.links import SITL_BASE_PORT, Link, default_link, parse_link
+from swarm_ctl.mavlink.signing import SigningKey
 from swarm_ctl.mavlink.swarm import Swarm
 from swarm_ctl.mission import Mission
 from swarm_ctl.record.flight_log import FlightLog
@@ -60,6 +61,9 @@ class FlyOptions:
     operator: OperatorChannel | None = None
     #: where viewers' own events (e.g. the MQTT broker lost) reach the flight log
     relay: EventRelay | None = None
+    #: MAVLink 2 signing (``--signing-key-file`` or the mission's security section):
+    #: every link signs and hears only what is signed; the bundled stub gets the key file
+    signing_key: SigningKey | None = None
 
 
 @dataclass
@@ -101,8 +105,12 @@ async def _vehicles(
 def _stub_options(mission: Mission, opts: FlyOptions) -> StubOptions:
     """How to run the bundled stub; for a mission with links (``--sitl stub``), wired
     to them, or StubError saying why the stub cannot serve them."""
+    key_file = opts.signing_key.path if opts.signing_key is not None else None
     options = StubOptions(
-        speed=opts.sitl_speed, base_port=opts.base_port, extra_args=opts.stub_args
+        speed=opts.sitl_speed,
+        base_port=opts.base_port,
+        extra_args=opts.stub_args,
+        signing_key_file=key_file,
     )
     if mission.links()[0] is None:
         return options
@@ -122,6 +130,11 @@ def _px4(mission: Mission, opts: FlyOptions) -> Px4Sitl | None:
         raise Px4Error("PX4 SITL runs in real time here: --sitl-speed must be 1 with --sitl px4")
     if opts.stub_args:
         raise Px4Error("--sitl-arg is the bundled stub's fault injection: not with --sitl px4")
+    if opts.signing_key is not None:
+        raise Px4Error(
+            "--sitl px4 does not install a signing key in PX4 SITL: fly it without one, or "
+            "install the key in PX4 yourself and give the mission its links"
+        )
     return Px4Sitl(mission, opts.log_dir, find_bundle(opts.px4_bundle))
 
 
@@ -153,6 +166,8 @@ async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutc
                     clock,
                     mission.flight.control_rate,
                     tap=log.mavlink,
+                    key=opts.signing_key,
+                    max_speed=mission.limits.max_speed,
                 )
                 await swarm.open()
                 try:

@@ -65,6 +65,20 @@ class FlightLogLike(Protocol):
     def flush(self) -> None: ...
 
 
+def _security_line(kind: str, f: dict[str, Any]) -> str:
+    """The operator's line for the first report of a security event."""
+    who = f"vehicle {f['vehicle']}" if "vehicle" in f else f"system {f.get('system_id')}"
+    if kind == "spoof_suspected":
+        return f"{who}: messages from a second address {f['address']} (ignored)"
+    if kind == "unsigned_rejected":
+        return f"{who}: unsigned or wrongly signed messages (ignored)"
+    if kind == "foreign_ack":
+        return f"{who} acknowledged command {f['command']} that somebody else sent"
+    if kind == "implausible_position":
+        return f"{who}: position jumped {f['jump']} m (not used)"
+    return f"{kind}: {who}"
+
+
 class Journal:
     """The flight's log, result and operator message, written from vehicle rows."""
 
@@ -116,6 +130,15 @@ class Journal:
                 self.message = (
                     f"unknown system {fields['system_id']} on link {fields['link']} (ignored)"
                 )
+
+    def security(self, reports: Sequence[tuple[str, dict[str, Any]]]) -> None:
+        """Who else speaks for a vehicle, as :meth:`Swarm.security_reports` gives it
+        (``spoof_suspected``, ``unsigned_rejected``, ``foreign_ack``,
+        ``implausible_position``): none of it was folded in or obeyed by the controller."""
+        for kind, fields in reports:
+            self.event(kind, **fields)
+            if fields.get("first"):
+                self.message = _security_line(kind, fields)
 
     def envelope(self, t: float, events: Sequence[dict[str, Any]]) -> None:
         for fields in events:

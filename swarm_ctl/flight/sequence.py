@@ -368,6 +368,7 @@ class Flight:
         setpoint path."""
         while True:
             self.journal.strangers(self.swarm.stranger_reports())
+            self.journal.security(self.swarm.security_reports())
             self._publish_snapshot()
             self.log.flush()
             await asyncio.sleep(1.0 / SNAPSHOT_RATE)

@@ -48,6 +48,7 @@ from swarm_ctl.flight.signals import stop_on_signals
 from swarm_ctl.mavlink import px4_modes
 from swarm_ctl.mavlink.fleet import ORIGIN_UNKNOWN, BoolArray, FleetState, IntArray
 from swarm_ctl.mavlink.links import SITL_BASE_PORT, Link, LinkError, default_link, parse_link
+from swarm_ctl.mavlink.signing import SigningKey
 from swarm_ctl.mavlink.swarm import Swarm
 from swarm_ctl.mission import Mission
 from swarm_ctl.record.flight_log import FlightLog
@@ -96,6 +97,8 @@ class WatchOptions:
     #: ``--allow-commands``: the operator's hold/land/RTL/abort all reach the vehicles
     #: through this (COMMAND_LONG only); None: nothing but the heartbeat ever goes out
     operator: OperatorChannel | None = None
+    #: MAVLink 2 signing: what goes out is signed, only what is signed with it is heard
+    signing_key: SigningKey | None = None
 
 
 @dataclass
@@ -185,6 +188,8 @@ async def _watch_links(
         clock,
         mission.flight.control_rate,
         tap=log.mavlink if log is not None else None,
+        key=options.signing_key,
+        max_speed=mission.limits.max_speed,
     )
     try:
         commands = options.operator is not None
@@ -461,6 +466,7 @@ class _Session:
     def _tick(self, t: float) -> None:
         """Notices first (a vehicle is heard before it leads), then the law."""
         self.journal.strangers(self.swarm.stranger_reports())
+        self.journal.security(self.swarm.security_reports())
         for notice in self.notices.update(self.fleet, t, self.link_timeout):
             vehicle = self.ids[notice.row]
             self.journal.event(notice.kind, vehicle=vehicle, **notice.fields)

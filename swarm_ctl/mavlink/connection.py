@@ -16,12 +16,21 @@ and its vehicles are told apart by system id:
 - A shared link routes each message by its sender's system id. A system id the mission
   does not put on the link is a :class:`Stranger`: counted, never folded into any
   vehicle's state and never sent anything.
-- On a shared ``udpin`` link each vehicle is answered at the address its autopilot's
+- On a ``udpin`` link each vehicle is answered at the address its autopilot's
   (component 1's) datagrams come from, latched at the first as PX4 latches its partner:
   several vehicles behind one router share an address, PX4 SITL instances each come
   from their own port. What goes to every vehicle (the GCS heartbeat, TIMESYNC) goes
   once to each such address (:meth:`LinkEndpoint.broadcast`), so a router that fans
   it out gets one copy, not one per vehicle.
+- One source per vehicle. On every UDP link the address of a system id's first
+  autopilot message is latched (:attr:`LinkEndpoint.sources`); an autopilot message
+  claiming that system id from another address is a :class:`Spoof`: counted, never
+  folded in, never recorded in the tlog (a replay of the log could not tell it from the
+  vehicle), and reported with both addresses. A byte stream (TCP, serial) has one peer
+  and no addresses; there signing is the only defence.
+- With a signing key (:mod:`swarm_ctl.mavlink.signing`) every frame sent is signed, and
+  a frame unsigned, wrongly signed or replayed is :class:`Rejected` by the parser before
+  anything else looks at it: counted per claimed system id, never folded in or recorded.
 
 :class:`MavConnection` is one vehicle's handle on its link, what commands and parameter
 requests need: :meth:`MavConnection.send` goes to that vehicle. Every message swarm-ctl
@@ -31,14 +40,16 @@ sends a vehicle names it in ``target_system``, which is what a router or a share
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from swarm_ctl.mavlink.gcs import GCS_COMPONENT_ID, GCS_SYSTEM_ID
+from swarm_ctl.mavlink import signing
 from swarm_ctl.mavlink.links import Link
+from swarm_ctl.mavlink.signing import SigningKey
 from swarm_ctl.mavlink.transport import Address, Transport, open_transport
 
 OnMessage = Callable[[int, Any], None]
@@ -48,51 +59,99 @@ _AUTOPILOT = mavlink2.MAV_COMP_ID_AUTOPILOT1
 
 
 @dataclass
-class Stranger:
+class Reported:
+    """Something a link keeps hearing that is reported now and then, never per datagram:
+    ``messages`` so far, and how many there were at the last report (-1: never)."""
+
+    messages: int = 0
+    reported: int = -1
+    reported_at: float = -math.inf  # vehicle s of that report
+
+    def due(self, now: float, period: float) -> bool:
+        """Report now? When first heard, then once a ``period`` while it keeps coming;
+        marks it reported."""
+        first = self.reported < 0
+        if not first and (self.messages <= self.reported or now - self.reported_at < period):
+            return False
+        self.reported, self.reported_at = self.messages, now
+        return True
+
+
+@dataclass
+class Stranger(Reported):
     """A system id heard on a shared link that the mission does not put there."""
 
-    system_id: int
-    component_id: int  # of its first message
-    messages: int = 0
-    reported: int = -1  # ``messages`` when last reported (-1: never)
-    reported_at: float = float("-inf")  # vehicle s of that report
+    system_id: int = 0
+    component_id: int = 0  # of its first message
+
+
+@dataclass
+class Spoof(Reported):
+    """Autopilot messages claiming a vehicle's system id from an address other than the
+    one its first came from (the latched source); none is folded in."""
+
+    system_id: int = 0
+    latched: Address = ("", 0)
+    address: Address = ("", 0)  # the other address, the last one heard
+
+
+@dataclass
+class Rejected(Reported):
+    """Frames claiming a system id that the signing check refused: unsigned (or MAVLink
+    1, which cannot be signed), or signed with another key or replayed."""
+
+    system_id: int = 0
+    unsigned: int = 0
+    bad_signature: int = 0
+    address: Address | None = None  # where the last one came from (UDP)
 
 
 class LinkEndpoint:
     """One link's transport and framing, serving the vehicle rows attached to it."""
 
-    def __init__(self, link: Link, on_message: OnMessage, tap: Tap | None) -> None:
+    def __init__(
+        self,
+        link: Link,
+        on_message: OnMessage,
+        tap: Tap | None,
+        key: SigningKey | None = None,
+        link_id: int = 0,
+    ) -> None:
         self.link = link
-        self.mav = mavlink2.MAVLink(None, srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT_ID)
-        self.mav.robust_parsing = True
+        self.signed = key is not None
+        self.mav = signing.framer(key, link_id)
         self._on_message = on_message
         self._tap = tap
         self._transport: Transport | None = None
         self._datagrams = link.kind in ("udpin", "udpout")
         self.routes: dict[int, int] = {}  # system id → vehicle row
         self.rows: list[int] = []
+        self._system_of: dict[int, int] = {}  # vehicle row → its system id (0: any)
         self._only = -1  # the row of a one-vehicle link (it gets every message)
-        self._learn = False  # shared udpin: each vehicle answered at its own address
-        self.reply: dict[int, Address] = {}  # row → where that vehicle is (shared udpin)
+        self._learn = link.kind == "udpin"  # each vehicle answered where it speaks from
+        self.sources: dict[int, Address] = {}  # system id → its autopilot's address (UDP)
+        self.reply: dict[int, Address] = {}  # row → where that vehicle is (udpin)
         self.destinations: list[Address] = []  # distinct reply addresses, first heard first
         self.strangers: dict[int, Stranger] = {}
+        self.spoofs: dict[int, Spoof] = {}
+        self.rejected: dict[int, Rejected] = {}
         self.sent = 0
         self.unsent = 0
         self.bad = 0
 
     def attach(self, row: int, system_id: int) -> None:
-        """Serve vehicle ``row``, which answers with ``system_id``; ValueError if another
-        vehicle of the link has that system id (then nothing could tell them apart)."""
+        """Serve vehicle ``row``, which answers with ``system_id`` (0: whatever it says,
+        a link of one vehicle only); ValueError if another vehicle of the link has that
+        system id (then nothing could tell them apart)."""
         if system_id in self.routes:
             other = self.routes[system_id]
             raise ValueError(
                 f"link {self.link}: rows {other} and {row} both have system id {system_id}"
             )
         self.routes[system_id] = row
+        self._system_of[row] = system_id
         self.rows.append(row)
-        shared = len(self.rows) > 1
-        self._only = -1 if shared else row
-        self._learn = shared and self.link.kind == "udpin"
+        self._only = -1 if self.shared else row
 
     @property
     def shared(self) -> bool:
@@ -111,38 +170,75 @@ class LinkEndpoint:
             self.mav.buf = bytearray()
             self.mav.buf_index = 0
             self.mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        source = None if addr is None else (str(addr[0]), int(addr[1]))
         msgs = self.mav.parse_buffer(data) or ()
         for msg in msgs:
             if msg.get_type() == "BAD_DATA":
-                self.bad += 1
+                self._bad_data(msg, source)
                 continue
-            if self._tap is not None:
-                self._tap(msg.get_msgbuf())
-            if self._only >= 0:
-                self._on_message(self._only, msg)
-                continue
-            row = self.routes.get(msg.get_srcSystem())
+            row = self._only if self._only >= 0 else self.routes.get(msg.get_srcSystem())
             if row is None:
+                self._record(msg)
                 self._stranger(msg)
                 continue
-            if self._learn and row not in self.reply and addr is not None:
-                self._latch(row, addr, msg)
+            if not self._from_its_source(row, msg, source):
+                continue
+            self._record(msg)
             self._on_message(row, msg)
 
-    def _latch(self, row: int, addr: Address, msg: Any) -> None:
-        """The vehicle's autopilot is at ``addr``: answer it there from now on (its
-        camera or a companion computer may speak from elsewhere, and is not it)."""
-        if msg.get_srcComponent() != _AUTOPILOT:
+    def _record(self, msg: Any) -> None:
+        if self._tap is not None:
+            self._tap(msg.get_msgbuf())
+
+    def _from_its_source(self, row: int, msg: Any, source: Address | None) -> bool:
+        """Latch the source of a system id's first autopilot message (and, on udpin,
+        answer the vehicle there); False for one from anywhere else, a :class:`Spoof`.
+        Other components are not the vehicle (nothing of theirs is folded in) and may
+        speak from elsewhere; a byte stream has no addresses."""
+        if source is None or msg.get_srcComponent() != _AUTOPILOT:
+            return True
+        system_id = msg.get_srcSystem()
+        latched = self.sources.get(system_id)
+        if latched is None:
+            self.sources[system_id] = source
+            if self._learn and self._system_of[row] in (0, system_id) and row not in self.reply:
+                self.reply[row] = source
+                if source not in self.destinations:
+                    self.destinations.append(source)
+            return True
+        if latched == source:
+            return True
+        spoof = self.spoofs.get(system_id)
+        if spoof is None:
+            spoof = self.spoofs[system_id] = Spoof(system_id=system_id, latched=latched)
+        spoof.address = source
+        spoof.messages += 1
+        return False
+
+    def _bad_data(self, msg: Any, source: Address | None) -> None:
+        """A frame the parser refused: garbage, or (signing on) one the check refused."""
+        sender = signing.sender_of(msg.data)
+        if msg.reason != signing.REJECTED_REASON or sender is None:
+            self.bad += 1
             return
-        self.reply[row] = addr
-        if addr not in self.destinations:
-            self.destinations.append(addr)
+        system_id, _, signed = sender
+        rejected = self.rejected.get(system_id)
+        if rejected is None:
+            rejected = self.rejected[system_id] = Rejected(system_id=system_id)
+        rejected.messages += 1
+        if signed:
+            rejected.bad_signature += 1
+        else:
+            rejected.unsigned += 1
+        rejected.address = source
 
     def _stranger(self, msg: Any) -> None:
         system_id = msg.get_srcSystem()
         stranger = self.strangers.get(system_id)
         if stranger is None:
-            stranger = self.strangers[system_id] = Stranger(system_id, msg.get_srcComponent())
+            stranger = self.strangers[system_id] = Stranger(
+                system_id=system_id, component_id=msg.get_srcComponent()
+            )
         stranger.messages += 1
 
     # -- sending ----------------------------------------------------------------------
@@ -172,6 +268,8 @@ class LinkEndpoint:
         """Pack once (one sequence number), send to each of ``to`` (None: the peer)."""
         if self._transport is None:
             return False
+        if self.signed:
+            signing.keep_up_with_the_clock(self.mav)
         raw = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256  # pack() does not advance it; send() would
         ok = False

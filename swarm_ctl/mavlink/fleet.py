@@ -5,6 +5,17 @@ I/O and never blocks, so the receive path stays cheap. The control loop reads th
 directly, positions and velocities of all vehicles at once and already in the mission's
 east/north frame, which keeps the control step vectorised at a thousand vehicles. How
 each vehicle's own local frame is placed in the mission frame: ``docs/frames.md``.
+
+Implausible positions. A LOCAL_POSITION_NED whose horizontal position moved further
+from the last one taken than the vehicle could have flown since (``plausible_speed``
+times the time between them, plus :data:`JUMP_MARGIN` for datagrams that arrive
+bunched), or that reports a faster horizontal velocity, is not used: the last good
+position stays, and the sample is counted (``jumps_rejected``). PX4 moves its local
+position for real when its estimator resets (a GPS glitch, a new origin), and
+LOCAL_POSITION_NED carries no reset counter, so a jump that persists is taken: after
+:data:`JUMP_CONFIRM` consecutive samples each plausible from the one before it and none
+plausible from the last good one (``jumps_accepted``). A forger interleaving with the
+real vehicle never gets there: each genuine sample starts the count again.
 """
 
 from __future__ import annotations
@@ -35,6 +46,14 @@ ORIGIN_UNKNOWN = 0
 ORIGIN_FROM_HOME = 1  # solved from HOME_POSITION
 ORIGIN_REPORTED = 2  # GPS_GLOBAL_ORIGIN: preferred, it is the projection reference itself
 _TURN_STEP = 1.0  # m, central-difference step for the convergence angle
+#: PX4's MPC_XY_VEL_MAX default, m/s: "absolute maximum for all velocity controlled
+#: modes" (src/modules/mc_pos_control/multicopter_position_control_limits_params.yaml).
+PX4_XY_VEL_MAX = 12.0
+#: How many times the mission's speed limit a vehicle may still plausibly fly (wind,
+#: PX4's own modes), when that is above PX4_XY_VEL_MAX.
+SPEED_LIMIT_FACTOR = 2.0
+JUMP_MARGIN = 2.0  # m, on top of speed × time: samples read in one burst after a stall
+JUMP_CONFIRM = 10  # consecutive consistent samples that make a jump real (1/3 s of PX4's 30 Hz)
 
 
 def _nan(n: int, *shape: int) -> FloatArray:
@@ -89,6 +108,13 @@ class FleetState:
     rtt: FloatArray = field(init=False)  # TIMESYNC round trip, vehicle seconds
     texts: list[deque[tuple[float, int, str]]] = field(init=False)
     foreign: list[set[int]] = field(init=False)  # other system ids heard on each link
+    plausible_speed: float = field(init=False)  # m/s, horizontal (see the module docstring)
+    jumps_rejected: IntArray = field(init=False)  # LOCAL_POSITION_NED samples not used
+    jumps_accepted: IntArray = field(init=False)  # jumps taken because they persisted
+    jump_last: FloatArray = field(init=False)  # m, the last rejected sample's distance
+    _candidate: FloatArray = field(init=False, repr=False)  # (N, 3) the jump being confirmed
+    _candidate_at: FloatArray = field(init=False, repr=False)
+    _candidate_n: IntArray = field(init=False, repr=False)
     projection: MapProjection = field(init=False)  # PX4's, around the mission home
     _turn: FloatArray = field(init=False, repr=False)  # (N, 2) cos γ, sin γ
     _origin_key: list[tuple[float, ...] | None] = field(init=False, repr=False)
@@ -124,6 +150,18 @@ class FleetState:
         self.rtt = _nan(n)
         self.texts = [deque(maxlen=20) for _ in range(n)]
         self.foreign = [set() for _ in range(n)]
+        self.plausible_speed = PX4_XY_VEL_MAX
+        self.jumps_rejected = np.zeros(n, np.int64)
+        self.jumps_accepted = np.zeros(n, np.int64)
+        self.jump_last = np.zeros(n)
+        self._candidate = _nan(n, 3)
+        self._candidate_at = np.full(n, -math.inf)
+        self._candidate_n = np.zeros(n, np.int64)
+
+    def bound_speed(self, max_speed: float) -> None:
+        """Positions plausible up to ``SPEED_LIMIT_FACTOR`` × the mission's horizontal
+        ``max_speed``, and never below PX4's MPC_XY_VEL_MAX."""
+        self.plausible_speed = max(PX4_XY_VEL_MAX, SPEED_LIMIT_FACTOR * max_speed)
 
     # -- the reducer -------------------------------------------------------------------
 
@@ -161,10 +199,47 @@ class FleetState:
         self.system_status[i] = msg.system_status
 
     def _local_position(self, i: int, msg: Any, now: float) -> None:
+        if not self._plausible(i, msg, now):
+            return
         self.local[i] = (msg.x, msg.y, msg.z)
         self.local_vel[i] = (msg.vx, msg.vy, msg.vz)
         self.local_heard[i] = now
         self.boot_s[i] = msg.time_boot_ms / 1000.0
+
+    def _plausible(self, i: int, msg: Any, now: float) -> bool:
+        """Take this sample? (See the module docstring.)"""
+        bound = self.plausible_speed
+        fast = msg.vx * msg.vx + msg.vy * msg.vy > bound * bound
+        last_at = self.local_heard[i]
+        if not math.isfinite(last_at):  # the first one
+            jump = 0.0
+        else:
+            jump = math.hypot(msg.x - self.local[i, 0], msg.y - self.local[i, 1])
+            if not fast and jump <= bound * (now - last_at) + JUMP_MARGIN:
+                self._candidate_n[i] = 0
+                return True
+        if not fast and not math.isfinite(last_at):
+            return True
+        if fast:
+            self._candidate_n[i] = 0
+        elif self._candidate_n[i] > 0 and self._reachable(i, msg.x, msg.y, now):
+            self._candidate_n[i] += 1
+        else:
+            self._candidate_n[i] = 1
+        self._candidate[i] = (msg.x, msg.y, msg.z)
+        self._candidate_at[i] = now
+        if self._candidate_n[i] >= JUMP_CONFIRM:
+            self._candidate_n[i] = 0
+            self.jumps_accepted[i] += 1
+            return True
+        self.jumps_rejected[i] += 1
+        self.jump_last[i] = jump
+        return False
+
+    def _reachable(self, i: int, x: float, y: float, now: float) -> bool:
+        """Could the vehicle have flown from the jump being confirmed to (x, y)?"""
+        moved = math.hypot(x - self._candidate[i, 0], y - self._candidate[i, 1])
+        return moved <= self.plausible_speed * (now - self._candidate_at[i]) + JUMP_MARGIN
 
     def _home(self, i: int, msg: Any, now: float) -> None:
         if self.origin_source[i] == ORIGIN_REPORTED:

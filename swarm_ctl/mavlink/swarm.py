@@ -25,6 +25,15 @@ tells them apart by system id (:mod:`swarm_ctl.mavlink.connection`). A system id
 there that the mission does not put on the link is never folded in; it comes out of
 :meth:`Swarm.stranger_reports` once when first heard and then at most once every
 :data:`STRANGER_REPORT_PERIOD` while it keeps talking, never per datagram.
+
+Who may speak for a vehicle (``docs/security.md``). A vehicle's messages come from one
+address, latched at its first (:class:`~swarm_ctl.mavlink.connection.Spoof`); with a
+signing key only correctly signed ones count
+(:class:`~swarm_ctl.mavlink.connection.Rejected`); a position that moved faster than a
+multicopter can fly is held back (:class:`~swarm_ctl.mavlink.fleet.FleetState`); and a
+COMMAND_ACK for a command this ground station did not send means somebody else commands
+the vehicle. :meth:`Swarm.security_reports` gives each of these as an event, rate-limited
+like the strangers.
 """
 
 from __future__ import annotations
@@ -32,6 +41,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -40,10 +50,18 @@ from pymavlink.dialects.v20 import common as mavlink2
 from swarm_ctl.clock import VehicleClock
 from swarm_ctl.mavlink import gcs
 from swarm_ctl.mavlink.commands import ack_is_ours, ack_mailbox
-from swarm_ctl.mavlink.connection import LinkEndpoint, MavConnection, OnMessage, Stranger, Tap
+from swarm_ctl.mavlink.connection import (
+    LinkEndpoint,
+    MavConnection,
+    OnMessage,
+    Reported,
+    Stranger,
+    Tap,
+)
 from swarm_ctl.mavlink.fleet import BoolArray, FleetState, FloatArray
 from swarm_ctl.mavlink.links import Link
 from swarm_ctl.mavlink.param_protocol import param_mailbox
+from swarm_ctl.mavlink.signing import SigningKey
 from swarm_ctl.mavlink.transport import Address
 
 #: SET_POSITION_TARGET_LOCAL_NED type_mask: use vx, vy, vz only (ignore position,
@@ -60,8 +78,22 @@ VELOCITY_MASK = (
 )
 
 
-#: Vehicle seconds between two reports of one unknown system id that keeps talking.
+#: Vehicle seconds between two reports of one unknown system id that keeps talking,
+#: and of any other thing a link keeps hearing (spoofs, rejected frames, foreign ACKs).
 STRANGER_REPORT_PERIOD = 10.0
+REPORT_PERIOD = STRANGER_REPORT_PERIOD
+
+
+def _address(addr: Address | None) -> str | None:
+    return None if addr is None else f"{addr[0]}:{addr[1]}"
+
+
+@dataclass
+class ForeignAcks(Reported):
+    """COMMAND_ACKs from one vehicle for commands this ground station did not send (or
+    addressed to another ground station): somebody else commands the vehicle."""
+
+    last: dict[str, Any] = field(default_factory=dict)  # the last one's fields
 
 
 class PassiveError(RuntimeError):
@@ -76,8 +108,15 @@ class _Endpoint(LinkEndpoint):
     """A link that a passive swarm restricts to the GCS heartbeat (or to nothing): the
     wire-level guarantee of passive mode, whoever calls :meth:`send` or :meth:`broadcast`."""
 
-    def __init__(self, link: Link, on_message: OnMessage, tap: Tap | None) -> None:
-        super().__init__(link, on_message, tap)
+    def __init__(
+        self,
+        link: Link,
+        on_message: OnMessage,
+        tap: Tap | None,
+        key: SigningKey | None = None,
+        link_id: int = 0,
+    ) -> None:
+        super().__init__(link, on_message, tap, key, link_id)
         self.passive = False
         self.heartbeat = True  # when passive: the GCS heartbeat may still go out
         self.commands = False  # when passive: an operator's COMMAND_LONG may go out
@@ -110,13 +149,24 @@ class Swarm:
         clock: VehicleClock,
         rate: float,
         tap: Callable[[bytes], None] | None = None,
+        key: SigningKey | None = None,
+        max_speed: float | None = None,
     ) -> None:
+        """``key``: sign every link with it and fold in only what is signed with it.
+        ``max_speed``: the mission's horizontal speed limit, from which the fleet
+        bounds how fast a vehicle can plausibly move (:class:`FleetState`)."""
         self.vehicle_ids = vehicle_ids  # the mission's names for the vehicles (logs, people)
         self.system_ids = system_ids  # MAVLink system ids (1..255; unique on a link)
         self.clock = clock
         self.rate = rate
         self.fleet = FleetState(np.array(system_ids, dtype=np.int64), home)
+        if max_speed is not None:
+            self.fleet.bound_speed(max_speed)
+        self.key = key
         self.acks = ack_mailbox()
+        self.foreign_acks = [ForeignAcks() for _ in vehicle_ids]
+        self.jump_reports = [Reported() for _ in vehicle_ids]
+        self._accepted_reported = np.zeros(len(vehicle_ids), np.int64)
         self.params = param_mailbox()
         self.endpoints: list[_Endpoint] = []  # one per distinct link, in first-use order
         self.conns = self._connect(links, tap)  # one per vehicle row
@@ -136,7 +186,9 @@ class Swarm:
         for i, link in enumerate(links):
             endpoint = by_link.get(link)
             if endpoint is None:
-                endpoint = by_link[link] = _Endpoint(link, self._on_message, tap)
+                endpoint = by_link[link] = _Endpoint(
+                    link, self._on_message, tap, self.key, len(self.endpoints)
+                )
                 self.endpoints.append(endpoint)
             try:
                 endpoint.attach(i, self.system_ids[i])
@@ -209,10 +261,20 @@ class Swarm:
             return  # commands and parameters go to the autopilot: only it answers them
         mtype = msg.get_type()
         if mtype == "COMMAND_ACK":
-            if ack_is_ours(msg):  # PX4 addresses an ACK to the command's sender
-                self.acks.deliver(index, msg)
+            # PX4 addresses an ACK to the command's sender
+            if not (ack_is_ours(msg) and self.acks.deliver(index, msg)):
+                self._foreign_ack(index, msg)
         elif mtype == "PARAM_VALUE":
             self.params.deliver(index, msg)
+
+    def _foreign_ack(self, index: int, msg: Any) -> None:
+        acks = self.foreign_acks[index]
+        acks.messages += 1
+        acks.last = {
+            "command": int(msg.command),
+            "result": int(msg.result),
+            "to": [int(msg.target_system), int(msg.target_component)],
+        }
 
     # -- unknown system ids -------------------------------------------------------------
 
@@ -230,10 +292,7 @@ class Swarm:
         for endpoint in self.endpoints:
             for s in endpoint.strangers.values():
                 first = s.reported < 0
-                if first or (
-                    s.messages > s.reported and now - s.reported_at >= STRANGER_REPORT_PERIOD
-                ):
-                    s.reported, s.reported_at = s.messages, now
+                if s.due(now, STRANGER_REPORT_PERIOD):
                     out.append(
                         {
                             "link": str(endpoint.link),
@@ -243,6 +302,83 @@ class Swarm:
                             "first": first,
                         }
                     )
+        return out
+
+    def security_reports(self) -> list[tuple[str, dict[str, Any]]]:
+        """(event kind, fields) to report now, each thing when first seen and then at
+        most once every :data:`REPORT_PERIOD` vehicle seconds while it goes on:
+
+        - ``spoof_suspected``: a vehicle's system id speaking from a second address
+          (``latched``, ``address``), none of it folded in;
+        - ``unsigned_rejected``: frames claiming ``system_id`` that the signing check
+          refused (``unsigned``, ``bad_signature`` so far);
+        - ``foreign_ack``: the vehicle acknowledged a command this ground station did
+          not send (``command``, ``result``, ``to``: whom the ACK was for);
+        - ``implausible_position``: positions that moved faster than the vehicle can
+          fly, not used (``rejected`` so far, the last ``jump`` in m, ``speed_bound``);
+          again at once when such a jump persisted and was taken (``accepted``).
+        """
+        now = self.clock.now()
+        out: list[tuple[str, dict[str, Any]]] = []
+        for endpoint in self.endpoints:
+            link = str(endpoint.link)
+            for spoof in endpoint.spoofs.values():
+                first = spoof.reported < 0
+                if spoof.due(now, REPORT_PERIOD):
+                    fields = {
+                        "link": link,
+                        "system_id": spoof.system_id,
+                        "latched": _address(spoof.latched),
+                        "address": _address(spoof.address),
+                        "messages": spoof.messages,
+                        "first": first,
+                    }
+                    out.append(("spoof_suspected", self._vehicle_fields(endpoint, fields)))
+            for rejected in endpoint.rejected.values():
+                first = rejected.reported < 0
+                if rejected.due(now, REPORT_PERIOD):
+                    fields = {
+                        "link": link,
+                        "system_id": rejected.system_id,
+                        "unsigned": rejected.unsigned,
+                        "bad_signature": rejected.bad_signature,
+                        "address": _address(rejected.address),
+                        "first": first,
+                    }
+                    out.append(("unsigned_rejected", self._vehicle_fields(endpoint, fields)))
+        out += self._row_reports(now)
+        return out
+
+    def _vehicle_fields(self, endpoint: LinkEndpoint, fields: dict[str, Any]) -> dict[str, Any]:
+        """``fields`` with the mission's ``vehicle`` id when the system id is one of the
+        link's vehicles."""
+        row = endpoint.routes.get(fields["system_id"])
+        return fields if row is None else {"vehicle": self.vehicle_ids[row], **fields}
+
+    def _row_reports(self, now: float) -> list[tuple[str, dict[str, Any]]]:
+        out: list[tuple[str, dict[str, Any]]] = []
+        fleet = self.fleet
+        for i, acks in enumerate(self.foreign_acks):
+            first = acks.reported < 0
+            if acks.messages and acks.due(now, REPORT_PERIOD):
+                fields = {"vehicle": self.vehicle_ids[i], **acks.last}
+                out.append(("foreign_ack", {**fields, "messages": acks.messages, "first": first}))
+        for row in np.flatnonzero(fleet.jumps_rejected).tolist():
+            jumps = self.jump_reports[row]
+            first = jumps.reported < 0
+            jumps.messages = int(fleet.jumps_rejected[row])
+            accepted = int(fleet.jumps_accepted[row])
+            if jumps.due(now, REPORT_PERIOD) or accepted > self._accepted_reported[row]:
+                self._accepted_reported[row] = accepted
+                fields = {
+                    "vehicle": self.vehicle_ids[row],
+                    "jump": round(float(fleet.jump_last[row]), 2),
+                    "speed_bound": round(fleet.plausible_speed, 2),
+                    "rejected": jumps.messages,
+                    "accepted": accepted,
+                    "first": first,
+                }
+                out.append(("implausible_position", fields))
         return out
 
     # -- periodic senders ---------------------------------------------------------------

@@ -200,6 +200,7 @@ class LogFold:
         n = len(self.vehicle_ids)
         home = (mission.home.lat, mission.home.lon, mission.home.alt)
         fleet = FleetState(np.array(mission.system_ids(), dtype=np.int64), home)
+        fleet.bound_speed(mission.limits.max_speed)  # the flight's own plausibility bound
         self.state = _State(
             fleet, observer(mission, self.vehicle_ids), np.zeros((n, 3)), np.full(n, -math.inf),
             packet=0, step=0, t=-math.inf,

@@ -56,6 +56,9 @@ async def _wait(cond: object, timeout: float = 5.0) -> None:
 
 
 async def test_udpin_latches_first_sender_and_taps_both_ways() -> None:
+    """Answers go to the vehicle's first address, as PX4 latches its partner; the same
+    system id from another address is a spoof: not delivered, not in the tap, counted
+    with both addresses, and still nothing goes there."""
     port = free_udp_port()
     got, on_msg = _collector()
     tapped: list[bytes] = []
@@ -71,11 +74,16 @@ async def test_udpin_latches_first_sender_and_taps_both_ways() -> None:
     assert answer.type == mavlink2.MAV_TYPE_GCS and answer.get_srcSystem() == gcs.GCS_SYSTEM_ID
     intruder = await open_peer()
     intruder.send(px4_heartbeat(), ("127.0.0.1", port))
-    await _wait(lambda: len(got) == 2)
+    spoofs = conn.endpoint.spoofs
+    await _wait(lambda: 1 in spoofs)
+    assert intruder.transport is not None and vehicle.transport is not None
+    assert spoofs[1].latched == vehicle.transport.get_extra_info("sockname")[:2]
+    assert spoofs[1].address == intruder.transport.get_extra_info("sockname")[:2]
+    assert spoofs[1].messages == 1 and len(got) == 1
     conn.send(hb)
     await vehicle.next("HEARTBEAT")  # still to the first sender, as PX4 latches
     assert intruder.received.empty()
-    assert len(tapped) == 4 and conn.sent == 2 and conn.unsent == 1
+    assert len(tapped) == 3 and conn.sent == 2 and conn.unsent == 1
     conn.close()
 
 
