@@ -148,8 +148,16 @@
       case 'operator': return `operator: ${e.action} all${then(e.then)}` + (e.error ? ` (${e.error})` : '');
       case 'envelope': return envelopeText(e);
       case 'unknown_system': return `unknown system ${e.system_id} on ${e.link}, not flown (${e.messages} messages)`;
+      case 'spoof_suspected': return `${whoText(e)} also speaks from ${e.address} (latched ${e.latched}): ignored (${e.messages} messages)`;
+      case 'unsigned_rejected': return `${whoText(e)}: ${e.unsigned} unsigned, ${e.bad_signature} wrongly signed messages refused`;
+      case 'foreign_ack': return `${whoText(e)} acknowledged command ${e.command} (result ${e.result}) sent by ${e.to.join('/')}, not us`;
+      case 'implausible_position': return `${whoText(e)}: position jumped ${fmt(e.jump, 1, ' m')}, not used (${e.rejected} samples, ${e.accepted} jumps taken)`;
       default: return fieldsText(e, []);
     }
+  }
+
+  function whoText(e) {
+    return e.vehicle !== undefined && e.vehicle !== null ? `vehicle ${e.vehicle}` : `system ${e.system_id}`;
   }
 
   function envelopeText(e) {
