@@ -210,3 +210,41 @@ def test_a_jump_faster_than_the_vehicle_flies_is_held_back() -> None:
     assert fleet.local[0, 0] == last
     feed(position(last + 14.5), t + 2.0)  # 14.5 m in 1.8 s: yes
     assert fleet.local[0, 0] == last + 14.5
+
+
+async def test_a_jump_from_the_vehicle_itself_is_reported_and_then_taken() -> None:
+    """From the vehicle's own address (no spoof to catch): a position 500 m off is held
+    back and reported (``implausible_position``); when the vehicle stays there for
+    JUMP_CONFIRM samples it is taken, and that is reported at once."""
+    from swarm_ctl.mavlink.fleet import JUMP_CONFIRM
+
+    port = free_udp_port()
+    swarm = Swarm([3], [1], [parse_link(f"udpin://127.0.0.1:{port}")], HOME, VehicleClock(), 20.0,
+                  max_speed=8.0)  # fmt: skip
+    await swarm.open()
+    vehicle = await open_peer()
+    to = ("127.0.0.1", port)
+    try:
+        vehicle.send(heartbeat(armed=True), to)
+        vehicle.send(position(2.0), to)
+        await until(lambda: swarm.fleet.local[0, 0] == 2.0)
+        vehicle.send(position(502.0), to)
+        await until(lambda: swarm.fleet.jumps_rejected[0] == 1)
+        ((kind, fields),) = swarm.security_reports()
+        assert (kind, fields) == (
+            "implausible_position",
+            {"vehicle": 3, "jump": 500.0, "speed_bound": 16.0, "rejected": 1, "accepted": 0,
+             "first": True},
+        )  # fmt: skip
+        assert swarm.fleet.local[0, 0] == 2.0
+        for k in range(1, JUMP_CONFIRM):
+            vehicle.send(position(502.0 + 0.25 * k), to)
+        await until(lambda: swarm.fleet.jumps_accepted[0] == 1)
+        ((kind, fields),) = swarm.security_reports()  # at once, not a period later
+        assert kind == "implausible_position" and fields["accepted"] == 1 and not fields["first"]
+        assert swarm.fleet.local[0, 0] == 502.0 + 0.25 * (JUMP_CONFIRM - 1)
+        assert swarm.security_reports() == []
+    finally:
+        await swarm.close()
+        assert vehicle.transport is not None
+        vehicle.transport.close()
