@@ -22,16 +22,18 @@ The simulation and its I/O:
 
 - ``server``         ``Stub``: composes the parts below, one tick at a time
 - ``clock``          simulated time and the ticking task
-- ``links``          UDP endpoints, partner latching, bundling, loss and latency
+- ``links``          one link of every vehicle (API, ground station): UDP endpoints,
+                     partner latching, bundling, loss and latency
 - ``dynamics``       point masses for all vehicles at once (numpy)
-- ``telemetry``      stream rates (PX4 onboard profile), scheduler, message builders
+- ``telemetry``      stream rates (PX4's onboard and ground-station links), schedulers,
+                     message builders
 - ``wire``           MAVLink 2 framing with a fast CRC (pymavlink supplies definitions)
 - ``signing``        MAVLink 2 message signing
 - ``geo``            local metres <-> lat/lon (PX4's spherical projection), mission frame
 - ``mission_file``   the few mission keys the stub reads
 - ``collisions``     ground-truth contacts between vehicles and with obstacles
 - ``report``         the ground-truth report (``Stub.truth()``, ``--report``)
-- ``faults``         loss, latency, kill, battery failure
+- ``faults``         loss, latency, kill, battery failure, lost COMMAND_ACKs
 - ``cli``            ``sitl-stub`` / ``python -m sitl_stub``
 
 In-process use (tests)::
@@ -41,7 +43,7 @@ In-process use (tests)::
         stub.fail_battery(1)         # battery failure: warnings, COM_LOW_BAT_ACT
         stub.set_drop(0.1)           # 10 % loss each way, all links
         stub.set_link_drop(1, up=1)  # vehicle 1's uplink dies
-        stub.set_latency(0.05)       # 50 ms (wall) each way
+        stub.set_latency(0.05)       # 50 ms (simulated) each way
         stub.truth()                 # ground truth, the --report schema
         stub.position_world(1)       # (east, north, up) in the mission frame
 """

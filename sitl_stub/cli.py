@@ -1,23 +1,48 @@
-"""``sitl-stub``: run N simulated PX4 vehicles until Ctrl-C / SIGTERM, then report."""
+"""``sitl-stub``: run N simulated PX4 vehicles until Ctrl-C / SIGTERM, then report.
+
+The report (``--report``) is written on every way out: a signal, the simulated
+``--duration``, an internal error, and the death of the process that started the stub
+(``--parent-watch``: its stdin closing, and on Linux PR_SET_PDEATHSIG), so a stub
+started by a controller never outlives it and never takes its ground truth with it.
+"""
 
 from __future__ import annotations
 
 import argparse
 import asyncio
 import contextlib
+import ctypes
 import gc
 import json
+import os
 import signal
+import stat
 import sys
+import traceback
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from . import telemetry
-from .faults import FaultPlan, parse_at
+from .faults import FaultPlan, parse_ack_drop, parse_at, parse_charge
 from .geo import parse_home
-from .links import PX4_LAST_OWN_PORT_INSTANCE
+from .links import API_BASE_PORT, GCS_PORT, PX4_GCS_BIND_BASE_PORT, PX4_LAST_OWN_PORT_INSTANCE
 from .mission_file import MissionError, load
 from .server import Stub, StubConfig
 from .signing import read_key_file, wall_timestamp
+
+
+def _typed(parse: Callable[[str], Any]) -> Callable[[str], Any]:
+    """An argparse type that shows the parser's own message, not "invalid value"."""
+
+    def convert(text: str) -> Any:
+        try:
+            return parse(text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    convert.__name__ = parse.__name__
+    return convert
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -26,15 +51,20 @@ def _parser() -> argparse.ArgumentParser:
         description="MAVLink point-mass vehicles that behave like PX4 SITL toward a GCS.",
     )
     parser.add_argument("--vehicles", type=int, default=None, help="number of vehicles")
-    parser.add_argument("--base-port", type=int, default=14540, help="vehicle i sends to this + i")
+    parser.add_argument(
+        "--base-port",
+        type=int,
+        default=API_BASE_PORT,
+        help="vehicle i's API link sends to this + i",
+    )
     wiring = parser.add_mutually_exclusive_group()
     wiring.add_argument(
         "--shared-port",
         type=int,
         default=None,
         metavar="P",
-        help="every vehicle sends to this one port (a radio, a router endpoint): "
-        "one GCS link for all, told apart by system id",
+        help="every vehicle's API link sends to this one port (a radio, a router "
+        "endpoint): one GCS link for all, told apart by system id",
     )
     wiring.add_argument(
         "--px4-ports",
@@ -46,7 +76,26 @@ def _parser() -> argparse.ArgumentParser:
         "--bind-base-port",
         type=int,
         default=0,
-        help="vehicle i binds this + i (default: an ephemeral port each)",
+        help="vehicle i's API link binds this + i (default: an ephemeral port each)",
+    )
+    parser.add_argument(
+        "--gcs-port",
+        type=int,
+        default=GCS_PORT,
+        help=f"every vehicle's ground-station link sends here (default {GCS_PORT}, "
+        "where QGroundControl listens) until a ground station talks to it",
+    )
+    parser.add_argument(
+        "--gcs-bind-base-port",
+        type=int,
+        default=0,
+        help="vehicle i's ground-station link binds this + i (PX4 SITL: "
+        f"{PX4_GCS_BIND_BASE_PORT}; default: an ephemeral port each)",
+    )
+    parser.add_argument(
+        "--no-gcs-link",
+        action="store_true",
+        help="no ground-station link: the API link only",
     )
     parser.add_argument(
         "--speed", type=float, default=1.0, help="simulated seconds per wall second"
@@ -62,14 +111,14 @@ def _parser() -> argparse.ArgumentParser:
         "--rates",
         choices=sorted(telemetry.PROFILES),
         default="onboard",
-        help="telemetry rate profile",
+        help="telemetry rate profile (light: both links)",
     )
     parser.add_argument(
         "--rate",
         action="append",
         default=[],
         metavar="MSG=HZ",
-        help="override one stream's rate, e.g. LOCAL_POSITION_NED=50",
+        help="override one stream's rate on the API link, e.g. LOCAL_POSITION_NED=50",
     )
     parser.add_argument(
         "--param",
@@ -81,12 +130,14 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--drop", type=float, default=0.0, help="datagram loss probability, each way"
     )
-    parser.add_argument("--latency", type=float, default=0.0, help="added delay each way, wall s")
+    parser.add_argument(
+        "--latency", type=float, default=0.0, help="added delay each way, simulated s"
+    )
     parser.add_argument(
         "--kill",
         action="append",
         default=[],
-        type=parse_at,
+        type=_typed(parse_at),
         metavar="ID@T",
         help="vehicle ID goes silent at simulated time T",
     )
@@ -94,9 +145,32 @@ def _parser() -> argparse.ArgumentParser:
         "--battery-fail",
         action="append",
         default=[],
-        type=parse_at,
+        type=_typed(parse_at),
         metavar="ID@T",
         help="vehicle ID's battery fails at simulated time T",
+    )
+    parser.add_argument(
+        "--battery-charge",
+        action="append",
+        default=[],
+        type=parse_charge,
+        metavar="ID=FRACTION",
+        help="vehicle ID boots with its battery this full (0..1, default 1)",
+    )
+    parser.add_argument(
+        "--drop-ack",
+        action="append",
+        default=[],
+        type=_typed(parse_ack_drop),
+        metavar="ID[:COMMAND]@T",
+        help="from simulated time T vehicle ID carries out its commands (COMMAND only, a "
+        "MAV_CMD name or number) but their COMMAND_ACKs are lost",
+    )
+    parser.add_argument(
+        "--parent-watch",
+        action="store_true",
+        help="stop (and report) when the parent process dies: stdin closing, and on "
+        "Linux PR_SET_PDEATHSIG",
     )
     parser.add_argument(
         "--tick",
@@ -147,6 +221,10 @@ def config_from_args(args: argparse.Namespace) -> StubConfig:
         raise SystemExit("sitl-stub: --shared-port must be a port number in 1..65535")
     if args.vehicles is None and mission is None:
         raise SystemExit("sitl-stub: give --vehicles N or --mission FILE")
+    if not 0 < args.gcs_port < 65536:
+        raise SystemExit(
+            f"sitl-stub: --gcs-port must be a UDP port (1..65535), got {args.gcs_port}"
+        )
     key, stamp = None, 0
     if args.signing_key_file is not None:
         try:
@@ -156,15 +234,24 @@ def config_from_args(args: argparse.Namespace) -> StubConfig:
         stamp = max(stored, wall_timestamp())
     try:
         rates = {telemetry.stream_id(name): hz for name, hz in _pairs(args.rate, "rate")}
-        faults = FaultPlan(args.drop, args.latency, list(args.kill), list(args.battery_fail))
+        faults = FaultPlan(
+            args.drop,
+            args.latency,
+            list(args.kill),
+            list(args.battery_fail),
+            list(args.battery_charge),
+            list(args.drop_ack),
+        )
     except ValueError as exc:
         raise SystemExit(f"sitl-stub: {exc}") from exc
-    return StubConfig(
+    config = StubConfig(
         vehicles=args.vehicles,
         base_port=args.base_port,
         shared_port=args.shared_port,
         px4_ports=args.px4_ports,
         bind_base_port=args.bind_base_port,
+        gcs_port=None if args.no_gcs_link else args.gcs_port,
+        gcs_bind_base_port=args.gcs_bind_base_port,
         speed=args.speed,
         home=args.home,
         mission=mission,
@@ -177,6 +264,11 @@ def config_from_args(args: argparse.Namespace) -> StubConfig:
         signing_key=key,
         signing_timestamp=stamp,
     )
+    try:
+        faults.check(start.sysid for start in config.starts())
+    except ValueError as exc:
+        raise SystemExit(f"sitl-stub: {exc}") from exc
+    return config
 
 
 def _wiring(config: StubConfig, n: int) -> str:
@@ -191,38 +283,118 @@ def _wiring(config: StubConfig, n: int) -> str:
     return f"{host}:{config.base_port}..{last}{scheme}"
 
 
-async def run(config: StubConfig, report: Path | None, duration: float | None) -> int:
-    """Run until a signal (or the simulated duration), then print and write the summary."""
+async def run(
+    config: StubConfig, report: Path | None, duration: float | None, parent_watch: bool = False
+) -> int:
+    """Run until a signal, the simulated duration, an internal error or (``parent_watch``)
+    the parent's death; the summary is written on each of these ways out."""
     stop = asyncio.Event()
+    why: list[str] = []
     loop = asyncio.get_running_loop()
+
+    def stop_for(reason: str) -> None:
+        if reason not in why:  # both parent watchdogs may fire
+            why.append(reason)
+        stop.set()
+
     for sig in (signal.SIGINT, signal.SIGTERM):
-        loop.add_signal_handler(sig, stop.set)
-    async with Stub(config) as stub:
-        # PX4 has no garbage collector: keep the process's start-up heap (numpy, scipy,
-        # pymavlink) out of the collector's full passes, which would stall every vehicle.
-        gc.collect()
-        gc.freeze()
-        signed = ", signing" if config.signing_key is not None else ""
-        print(
-            f"sitl-stub: {stub.n} vehicles up, sending to {_wiring(config, stub.n)}, "
-            f"speed {config.speed:g}x{signed}",
-            flush=True,
-        )
-        while not stop.is_set() and stub.running:
-            if duration is not None and stub.sim_time >= duration:
-                break
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(stop.wait(), timeout=0.1)
-        truth = stub.truth()
+        loop.add_signal_handler(sig, stop_for, signal.Signals(sig).name)
+    if parent_watch:
+        _watch_parent(loop, lambda: stop_for("parent died"))
+    stub = Stub(config)
+    truth: dict[str, Any] | None = None
+    try:
+        async with stub:
+            # PX4 has no garbage collector: keep the process's start-up heap (numpy, scipy,
+            # pymavlink) out of the collector's full passes, which would stall every vehicle.
+            gc.collect()
+            gc.freeze()
+            gcs = "no GCS link" if config.gcs_port is None else f"GCS link to :{config.gcs_port}"
+            signed = ", signing" if config.signing_key is not None else ""
+            _say(
+                f"sitl-stub: {stub.n} vehicles up, sending to {_wiring(config, stub.n)}, "
+                f"{gcs}, speed {config.speed:g}x{signed}"
+            )
+            while not stop.is_set() and stub.running:
+                if duration is not None and stub.sim_time >= duration:
+                    why.append("duration")
+                    break
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(stop.wait(), timeout=0.1)
+            if stub.crashed:
+                why.append("internal error: " + stub.crashed.strip().splitlines()[-1])
+            truth = stub.truth()
+    except BaseException as exc:
+        if not isinstance(exc, asyncio.CancelledError | KeyboardInterrupt):
+            why.append(f"error: {type(exc).__name__}: {exc}")
+        raise
+    finally:
+        _write_report(report, stub, truth, why)
     collisions = truth["collisions"]
-    print(
-        f"sitl-stub: stopped at t={truth['sim_time']:.1f}s, {len(collisions)} collisions, "
-        f"real-time factor {truth['realtime_factor']:.2f}",
-        flush=True,
+    _say(
+        f"sitl-stub: stopped at t={truth['sim_time']:.1f}s ({', '.join(why) or 'stopped'}), "
+        f"{len(collisions)} collisions, real-time factor {truth['realtime_factor']:.2f}"
     )
-    if report is not None:
-        report.write_text(json.dumps(truth, indent=1))
     return 1 if stub.crashed else 0
+
+
+def _write_report(
+    path: Path | None, stub: Stub, truth: dict[str, Any] | None, why: list[str]
+) -> None:
+    """The ground truth as of now, with why the stub stopped; never raises (it runs on
+    the way out, where a second error would hide the first)."""
+    if path is None:
+        return
+    try:
+        data = truth if truth is not None else stub.truth()
+        data = {**data, "exit": ", ".join(why) or "stopped"}
+        path.write_text(json.dumps(data, indent=1))
+    except Exception:  # e.g. the stub never bound its sockets
+        traceback.print_exc(file=sys.stderr)
+
+
+def _say(line: str) -> None:
+    """A line on stdout, which may be a pipe whose reader is gone (a killed controller):
+    that loses the line, never the report."""
+    with contextlib.suppress(OSError, ValueError):
+        print(line, flush=True)
+
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _watch_parent(loop: asyncio.AbstractEventLoop, on_death: Any) -> None:
+    """Call ``on_death`` when the parent process dies.
+
+    Two watchdogs, either suffices: stdin (a pipe the parent holds open) reaching EOF,
+    which works on any OS, and Linux's PR_SET_PDEATHSIG, which turns the parent's death
+    into a SIGHUP (the stub has no terminal to hang up) even if stdin was inherited by
+    someone else.
+    """
+    parent = os.getppid()
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGHUP)
+        loop.add_signal_handler(signal.SIGHUP, on_death)
+    if os.getppid() != parent or parent == 1:  # it died before the watch was set
+        loop.call_soon(on_death)
+    fd = sys.stdin.fileno() if sys.stdin is not None else -1
+    if fd < 0 or not stat.S_ISFIFO(os.fstat(fd).st_mode):
+        return  # only a pipe from the parent says anything by closing (never a terminal)
+
+    def readable() -> None:
+        try:
+            data = os.read(fd, 4096)
+        except BlockingIOError:
+            return
+        except OSError:
+            data = b""
+        if not data:
+            loop.remove_reader(fd)
+            on_death()
+
+    os.set_blocking(fd, False)
+    loop.add_reader(fd, readable)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -230,7 +402,7 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     config = config_from_args(args)
     try:
-        return asyncio.run(run(config, args.report, args.duration))
+        return asyncio.run(run(config, args.report, args.duration, args.parent_watch))
     except OSError as exc:
         print(f"sitl-stub: {exc}", file=sys.stderr)
         return 1

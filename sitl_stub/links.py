@@ -1,11 +1,14 @@
-"""Every vehicle's UDP endpoint and ground-station partner, with the faults on each datagram.
+"""One MAVLink link of every vehicle: its UDP endpoint and partner, with the faults on each
+datagram.
 
-Like PX4 SITL, each vehicle has its own socket and sends to 127.0.0.1 on its target port
-until it hears from someone, then latches the first sender's address as its partner.
-Which port is the wiring's (:func:`target_ports`): base_port + i by default; one port for
-all (``--shared-port``: a radio, a router endpoint); or PX4 SITL's own scheme
-(``--px4-ports``). A vehicle's frames of one tick go out bundled, in datagrams of at
-most MAX_DATAGRAM bytes, as PX4 sends them.
+Like a PX4 SITL MAVLink instance, each vehicle has its own socket on each link and sends
+to its target until it hears from someone, then latches the first sender's address as its
+partner (``mavlink_receiver.cpp``, per instance). On the API link the target port is the
+wiring's (:func:`target_ports`): base_port + i by default; one port for all
+(``--shared-port``: a radio, a router endpoint); or PX4 SITL's own scheme
+(``--px4-ports``). On the ground-station link every vehicle sends to 127.0.0.1:14550. A
+vehicle's frames of one tick go out bundled, in datagrams of at most MAX_DATAGRAM bytes,
+as PX4 sends them.
 """
 
 from __future__ import annotations
@@ -18,6 +21,12 @@ from typing import Any
 
 from .faults import LinkFaults
 
+#: Link ids: the API/offboard link (PX4 SITL's ``-m onboard`` instance) and the
+#: ground-station link (its normal-mode instance), as ``px4-rc.mavlink`` starts them.
+API_LINK, GCS_LINK = 0, 1
+API_BASE_PORT = 14540  # vehicle i's API link sends to this + i (PX4: 14540 + i)
+GCS_PORT = 14550  # every vehicle's ground-station link sends here (QGroundControl listens)
+PX4_GCS_BIND_BASE_PORT = 18570  # where PX4 SITL binds instance i's GCS link (18570 + i)
 MAX_DATAGRAM = 1400
 FAST_PATH_FRAMES = 8  # fewer frames than this fit one datagram whatever the messages
 Address = tuple[str | Any, int]
@@ -106,19 +115,28 @@ class Endpoint:
 
 
 class Links:
-    """All vehicles' endpoints and partners; loss and latency applied both ways."""
+    """One link of every vehicle: endpoints and partners; loss and latency applied both ways.
+
+    The faults are the vehicle's, shared by all its links: a killed vehicle is silent on
+    every one, and a vehicle's extra loss is its radio's."""
 
     def __init__(
-        self, target_host: str, targets: list[int], faults: LinkFaults, deliver: Deliver
+        self,
+        targets: list[tuple[str, int]],
+        faults: LinkFaults,
+        deliver: Deliver,
+        traffic: Traffic | None = None,
+        speed: float = 1.0,
     ) -> None:
-        """Vehicle i sends to target_host:targets[i] until it latches a partner;
-        ``deliver(i, data, sender)`` gets each datagram that reaches vehicle i."""
-        n = len(targets)
+        """Vehicle i sends to ``targets[i]`` until it latches a partner;
+        ``deliver(i, data, sender)`` gets each datagram that reaches vehicle i;
+        ``speed`` (simulated s per wall s) turns the plan's latency into wall time."""
         self.faults = faults
-        self.traffic = Traffic()
-        self.targets = list(targets)
-        self.partners: list[tuple[str, int]] = [(target_host, port) for port in targets]
-        self.latched = [False] * n
+        self.speed = speed
+        self.traffic = Traffic() if traffic is None else traffic
+        self.targets = [port for _, port in targets]  # where each sends until latched
+        self.partners: list[tuple[str, int]] = list(targets)
+        self.latched = [False] * len(targets)
         self.endpoints: list[Endpoint] = []
         self._deliver = deliver
 
@@ -165,7 +183,7 @@ class Links:
     def _send_datagram(self, i: int, data: bytes) -> None:
         if self.faults.lose_downlink(i):
             return
-        latency = self.faults.plan.latency
+        latency = self.faults.plan.latency / self.speed
         if latency > 0:
             asyncio.get_running_loop().call_later(latency, self._transmit, i, data)
         else:
@@ -186,7 +204,7 @@ class Links:
         """A datagram read from vehicle i's socket: lost, delayed, or delivered."""
         if self.faults.lose_uplink(i):
             return
-        latency = self.faults.plan.latency
+        latency = self.faults.plan.latency / self.speed
         if latency > 0:
             asyncio.get_running_loop().call_later(latency, self._arrive, i, data, sender)
         else:

@@ -8,6 +8,7 @@ Schema (distances in metres, times in simulated seconds)::
     vehicles[]:
       sysid, index, target_port (where it sends until it has a partner),
       partner [host, port] (where it sends now), local_port (bound), start [x, y]
+      gcs_target_port, gcs_local_port     the ground-station link (null without it)
       position [east, north, up]          mission frame, from home
       local_ned [n, e, d], velocity_ned   vehicle frame (origin = its start)
       armed, mode ("OFFBOARD", "AUTO.LOITER", ...), killed, battery (0..1)
@@ -20,8 +21,9 @@ Schema (distances in metres, times in simulated seconds)::
       log [{t, event}]                    modes, arming, failsafes, faults
     collisions[]: {kind "vehicle"|"obstacle", a sysid, b sysid|obstacle index,
                    t_start, t_end (null while in contact), min_distance}
-    datagrams {in, out, messages_out, dropped_by_fault, handler_errors,
-               rejected_unsigned_or_bad_signature, last_error}
+    datagrams {in, out, messages_out, dropped_by_fault, acks_dropped_by_fault,
+               handler_errors, rejected_unsigned_or_bad_signature, last_error}   both links together
+    exit                                  why the stub stopped (the CLI's report only)
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    from .faults import LinkFaults
     from .links import Traffic
     from .server import Stub
 
@@ -44,7 +47,7 @@ def truth(stub: Stub) -> dict[str, Any]:
         "safety_radius": stub.collisions.radius,
         "vehicles": vehicles(stub),
         "collisions": [contact.as_dict() for contact in stub.collisions.contacts],
-        "datagrams": datagrams(stub.links.traffic, stub.link_faults.dropped),
+        "datagrams": datagrams(stub.links.traffic, stub.link_faults),
     }
 
 
@@ -52,6 +55,7 @@ def vehicles(stub: Stub) -> list[dict[str, Any]]:
     """One entry per vehicle, in index order."""
     world = stub.collisions.world(stub.fleet.pos)
     local_ports = stub.local_ports
+    gcs_ports = stub.gcs_local_ports
     entries = []
     for i, vehicle in enumerate(stub.vehicles):
         start = stub.roster.starts[i]
@@ -62,6 +66,8 @@ def vehicles(stub: Stub) -> list[dict[str, Any]]:
                 "target_port": stub.links.targets[i],
                 "partner": list(stub.links.partners[i]),
                 "local_port": local_ports[i] if local_ports else None,
+                "gcs_target_port": stub.config.gcs_port,
+                "gcs_local_port": gcs_ports[i] if gcs_ports else None,
                 "start": [start.x, start.y],
                 "position": _rounded(world[i]),
                 "local_ned": _rounded(stub.fleet.pos[i]),
@@ -86,12 +92,13 @@ def vehicles(stub: Stub) -> list[dict[str, Any]]:
     return entries
 
 
-def datagrams(traffic: Traffic, dropped_by_fault: int) -> dict[str, Any]:
+def datagrams(traffic: Traffic, faults: LinkFaults) -> dict[str, Any]:
     return {
         "in": traffic.datagrams_in,
         "out": traffic.datagrams_out,
         "messages_out": traffic.messages_out,
-        "dropped_by_fault": dropped_by_fault,
+        "dropped_by_fault": faults.dropped,
+        "acks_dropped_by_fault": faults.acks_dropped,
         "handler_errors": traffic.handler_errors,
         "rejected_unsigned_or_bad_signature": traffic.unsigned_dropped,
         "last_error": traffic.last_error,

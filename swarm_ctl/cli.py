@@ -1,7 +1,8 @@
 """The ``swarm-ctl`` command line: validate, simulate and fly missions.
 
 Every user-facing failure (a bad mission file, a vehicle that refuses) ends as one
-line per problem on stderr and a non-zero exit; tracebacks are for bugs only.
+line per problem on stderr and a non-zero exit; tracebacks are for bugs only. The exit
+codes are :class:`swarm_ctl.flight.outcome.Exit` (README, "Exit codes").
 """
 
 from __future__ import annotations
@@ -22,18 +23,22 @@ from swarm_ctl.cli_options import (
     Listen,
     read_token,
 )
+from swarm_ctl.flight.outcome import CHECK_NOT_READY, Exit
 from swarm_ctl.flight.relay import EventRelay
 from swarm_ctl.flight.signals import stop_on_signals
 from swarm_ctl.mavlink.links import SITL_BASE_PORT
 from swarm_ctl.mission import Mission, MissionError, load_mission
 
 if TYPE_CHECKING:
+    from swarm_ctl.flight.fly import FlyOptions
     from swarm_ctl.mavlink.signing import SigningKey
     from swarm_ctl.view.mqtt import BrokerUrl
     from swarm_ctl.view.serialize import Mode
     from swarm_ctl.view.viewer import Viewer
 
-EXIT_BAD_INPUT = 2
+EXIT_BAD_INPUT = Exit.BAD_INPUT
+#: ``check`` found a vehicle not ready (``fly`` refusing to start is Exit.NOT_STARTED)
+EXIT_NOT_READY = CHECK_NOT_READY
 
 
 def _announce_compile() -> None:
@@ -202,45 +207,137 @@ def _dashboard(
     return [board]
 
 
+def vehicle_options(f: Callable[..., Any]) -> Callable[..., Any]:
+    """Where the vehicles are when the mission names no links: the bundled stub (its
+    speed, ports and fault injection) or PX4 SITL; fly and check take them alike."""
+    for option in reversed(
+        (
+            click.option(
+                "--sitl-speed",
+                type=click.FloatRange(min=0.1, max=100.0),
+                default=1.0,
+                show_default=True,
+                help="Run the bundled stub this many times faster than real time.",
+            ),
+            click.option(
+                "--base-port",
+                type=click.IntRange(1024, 65000),
+                default=SITL_BASE_PORT,
+                show_default=True,
+            ),
+            click.option(
+                "--sitl-arg",
+                "stub_args",
+                multiple=True,
+                help="Extra argument for the bundled stub, e.g. --sitl-arg=--kill=3@40 "
+                "(repeatable).",
+            ),
+            click.option(
+                "--sitl",
+                type=click.Choice(["stub", "px4"]),
+                default=None,
+                help="What flies the mission: the bundled stub or real PX4 SITL (SIH). "
+                "Default: the stub unless the mission names links (then real vehicles); "
+                "'stub' with links serves them (udpin on this machine: vehicles.link shared "
+                "by all, base+i or PX4's ports).",
+            ),
+            click.option(
+                "--px4-bundle",
+                type=click.Path(file_okay=False),
+                default=None,
+                help="PX4 SITL bundle folder holding px4_sitl_sih.tar.gz (default: "
+                "$SWARM_CTL_PX4_BUNDLE).",
+            ),
+        )
+    ):
+        f = option(f)
+    return f
+
+
+def _log_option(command: str, what: str) -> Callable[..., Any]:
+    return click.option(
+        "--log",
+        "log_dir",
+        type=click.Path(file_okay=False),
+        default=None,
+        help=f"{what} directory (default: runs/{command}/<mission name>-<time>).",
+    )
+
+
+def _log_dir(given: str | None, command: str, mission: Mission) -> Path:
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    return Path(given) if given else Path("runs") / command / f"{mission.name}-{stamp}"
+
+
+def _fly_options(
+    out: Path,
+    sitl_speed: float,
+    base_port: int,
+    stub_args: tuple[str, ...],
+    sitl: str | None,
+    px4_bundle: str | None,
+    **rest: Any,
+) -> FlyOptions:
+    """The vehicle options as ``fly`` and ``check`` both hand them on."""
+    from swarm_ctl.flight.fly import FlyOptions
+
+    return FlyOptions(
+        log_dir=out,
+        sitl_speed=sitl_speed,
+        base_port=base_port,
+        stub_args=list(stub_args),
+        sitl="px4" if sitl == "px4" else "stub" if sitl == "stub" else None,
+        px4_bundle=Path(px4_bundle) if px4_bundle else None,
+        **rest,
+    )
+
+
 @main.command()
 @click.argument("mission", type=click.Path(dir_okay=False))
-@click.option(
-    "--log",
-    "log_dir",
-    type=click.Path(file_okay=False),
-    default=None,
-    help="Flight log directory (default: runs/fly/<mission name>-<time>).",
-)
-@click.option(
-    "--sitl-speed",
-    type=click.FloatRange(min=0.1, max=100.0),
-    default=1.0,
-    show_default=True,
-    help="Run the bundled stub this many times faster than real time.",
-)
-@click.option(
-    "--base-port", type=click.IntRange(1024, 65000), default=SITL_BASE_PORT, show_default=True
-)
-@click.option(
-    "--sitl-arg",
-    "stub_args",
-    multiple=True,
-    help="Extra argument for the bundled stub, e.g. --sitl-arg=--kill=3@40 (repeatable).",
-)
-@click.option(
-    "--sitl",
-    type=click.Choice(["stub", "px4"]),
-    default=None,
-    help="What flies the mission: the bundled stub or real PX4 SITL (SIH). Default: the "
-    "stub unless the mission names links (then real vehicles); 'stub' with links serves "
-    "them (udpin on this machine: vehicles.link shared by all, base+i or PX4's ports).",
-)
-@click.option(
-    "--px4-bundle",
-    type=click.Path(file_okay=False),
-    default=None,
-    help="PX4 SITL bundle folder holding px4_sitl_sih.tar.gz (default: $SWARM_CTL_PX4_BUNDLE).",
-)
+@_log_option("check", "Check log (tlog, check.json, the stub's files)")
+@vehicle_options
+@signing_key_option
+def check(
+    mission: str,
+    log_dir: str | None,
+    sitl_speed: float,
+    base_port: int,
+    stub_args: tuple[str, ...],
+    sitl: str | None,
+    px4_bundle: str | None,
+    signing_key_file: str | None,
+) -> None:
+    """Check MISSION's vehicles before a flight, arming nothing: exit 0 when every one is
+    ready, 3 with the reasons when not (1: the stub or PX4 did not start)."""
+    from swarm_ctl.flight.embedded_stub import StubError
+    from swarm_ctl.flight.fly import check as check_mission
+    from swarm_ctl.flight.px4_sitl import Px4Error
+    from swarm_ctl.flight.signals import Stopped
+
+    loaded = _load_or_exit(mission)
+    key = _signing_key(signing_key_file, mission, loaded)
+    out = _log_dir(log_dir, "check", loaded)
+    opts = _fly_options(
+        out, sitl_speed, base_port, stub_args, sitl, px4_bundle, live=False, signing_key=key
+    )
+    try:
+        outcome = asyncio.run(check_mission(loaded, Path(mission), opts))
+    except (StubError, Px4Error, OSError, Stopped) as exc:
+        click.echo(f"{mission}: {exc}", err=True)
+        sys.exit(1)
+    report = outcome.report
+    click.echo(report.table())
+    if report.ready:
+        click.echo(f"mission {loaded.name}: READY, {report.summary()} (log in {out})")
+        return
+    click.echo(f"mission {loaded.name}: NOT READY, {report.summary()} (log in {out})", err=True)
+    sys.exit(EXIT_NOT_READY)
+
+
+@main.command()
+@click.argument("mission", type=click.Path(dir_okay=False))
+@_log_option("fly", "Flight log")
+@vehicle_options
 @signing_key_option
 @no_live_option
 @dashboard_options
@@ -261,11 +358,17 @@ def fly(
     mqtt_ca: str | None,
 ) -> None:
     """Fly MISSION over MAVLink: the bundled stub unless the mission names links (or
-    --sitl says otherwise)."""
+    --sitl says otherwise). The pre-flight check runs first.
+
+    Exit 0 only when every vehicle that took off landed and disarmed, nothing collided
+    and the formation was reached; otherwise the last line says why and the code says
+    which (3 not formed, 4 collision, 5 still armed, 6 vehicle lost, 7 aborted,
+    8 simulator died, 9 nothing took off: too few vehicles passed the pre-flight check,
+    ports in use)."""
     from swarm_ctl.flight.embedded_stub import StubError
-    from swarm_ctl.flight.fly import FlyOptions
     from swarm_ctl.flight.fly import fly as fly_mission
     from swarm_ctl.flight.operator import OperatorChannel
+    from swarm_ctl.flight.port_probe import PortsInUse
     from swarm_ctl.flight.px4_sitl import Px4Error
     from swarm_ctl.view import serialize
 
@@ -273,17 +376,16 @@ def fly(
     broker = _broker(mqtt_url or loaded.telemetry.mqtt, mqtt_ca)
     key = _signing_key(signing_key_file, mission, loaded)
     _announce_compile()
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    out = Path(log_dir) if log_dir else Path("runs") / "fly" / f"{loaded.name}-{stamp}"
+    out = _log_dir(log_dir, "fly", loaded)
     operator, relay = OperatorChannel(), EventRelay()
     scene = serialize.scene(loaded, "fly", commands_allowed=True)
-    opts = FlyOptions(
-        log_dir=out,
-        sitl_speed=sitl_speed,
-        base_port=base_port,
-        stub_args=list(stub_args),
-        sitl="px4" if sitl == "px4" else "stub" if sitl == "stub" else None,
-        px4_bundle=Path(px4_bundle) if px4_bundle else None,
+    opts = _fly_options(
+        out,
+        sitl_speed,
+        base_port,
+        stub_args,
+        sitl,
+        px4_bundle,
         live=not no_live,
         viewers=_dashboard(dashboard_at, token_file, scene, operator.command)
         + _publisher(broker, loaded, "fly", relay),
@@ -293,18 +395,15 @@ def fly(
     )
     try:
         outcome = asyncio.run(fly_mission(loaded, Path(mission), opts))
-    except (StubError, Px4Error, OSError) as exc:
+    except (StubError, Px4Error, PortsInUse, OSError) as exc:
         click.echo(f"{mission}: {exc}", err=True)
-        sys.exit(1)
-    result = outcome.result
-    if result.ok:
-        click.echo(f"mission {loaded.name}: done, log in {out}")
-        return
-    click.echo(
-        f"mission {loaded.name}: aborted in phase {result.phase}: {result.reason} (log in {out})",
-        err=True,
-    )
-    sys.exit(1)
+        sys.exit(Exit.NOT_STARTED)
+    checked = outcome.result.preflight
+    if checked is not None and not checked.ready:  # refused, or flown without some
+        click.echo(checked.table(), err=True)
+    verdict = outcome.verdict
+    click.echo(verdict.line(loaded.name, out), err=not verdict.ok)
+    sys.exit(verdict.code)
 
 
 @main.command()

@@ -68,7 +68,7 @@ def test_angles_need_units() -> None:
     ("path", "value", "field", "words"),
     [
         ("formation.angle", 90, "formation.angle", "needs a unit"),
-        ("formation.spacing", -1, "formation.spacing", "greater than 0"),
+        ("formation.spacing", -1, "formation.spacing", "greater than or equal to 0.5"),
         ("formation.shape", "circle", "formation.shape", "row"),
         ("gains.k_rep1", -3, "gains.k_rep1", "greater than 0"),
         ("gains.k_target", "fast", "gains.k_target", "number"),
@@ -88,9 +88,9 @@ def test_field_errors_name_the_field(
 
 
 def test_repulsion_damping_reaches_the_core(tmp_path: Path) -> None:
-    assert load_mission(write(tmp_path, BASE)).control_params.repulsion_damping == "relative"
-    radial = with_("gains.repulsion_damping", "radial")
-    assert load_mission(write(tmp_path, radial)).control_params.repulsion_damping == "radial"
+    assert load_mission(write(tmp_path, BASE)).control_params.repulsion_damping == "radial"
+    relative = with_("gains.repulsion_damping", "relative")
+    assert load_mission(write(tmp_path, relative)).control_params.repulsion_damping == "relative"
 
 
 def test_file_defaults_are_the_cores(tmp_path: Path) -> None:
@@ -160,7 +160,7 @@ def test_duplicate_ids_and_bad_links(tmp_path: Path) -> None:
         ]
     }
     lines = problems(tmp_path, data)
-    assert any("vehicles.list.1.link" in s and "unknown scheme" in s for s in lines)
+    assert any("vehicles.list[1].link" in s and "unknown scheme" in s for s in lines)
     data["vehicles"]["list"][1]["link"] = "udpin://0.0.0.0:14541"
     (line,) = problems(tmp_path, data)
     assert "duplicate vehicle id(s) [3]" in line
@@ -224,7 +224,7 @@ def test_large_swarms_reuse_system_ids(tmp_path: Path) -> None:
     listed["vehicles"] = {"list": [{"id": 300, "start": [0, 0]}]}
     listed["flight"] = {"min_vehicles": 1}
     (line,) = problems(tmp_path, listed)
-    assert "vehicles.list.0" in line and "give system_id" in line
+    assert "vehicles.list[0]" in line and "give system_id" in line
     listed["vehicles"]["list"][0]["system_id"] = 45
     assert load_mission(write(tmp_path, listed)).system_ids() == [45]
 
@@ -265,7 +265,7 @@ def test_system_ids_are_unique_on_a_link(tmp_path: Path) -> None:
     )
     (line,) = problems(tmp_path, data)
     assert line == (
-        f"{tmp_path / 'm.yaml'}: vehicles.list.2.system_id: system id 2 is vehicle 2's too, "
+        f"{tmp_path / 'm.yaml'}: vehicles.list[2].system_id: system id 2 is vehicle 2's too, "
         f"on the same link {SHARED}: system ids must be unique on a link"
     )
     data["vehicles"]["list"][2]["link"] = "udpin://0.0.0.0:14540"  # type: ignore[index]
@@ -285,7 +285,7 @@ def test_one_port_is_one_link(tmp_path: Path) -> None:
         {"id": 2, "start": [10, 0], "link": "udpin://127.0.0.1:14549"},
     )
     (line,) = problems(tmp_path, data)
-    assert "vehicles.list.1.link: udpin://127.0.0.1:14549 binds port 14549" in line
+    assert "vehicles.list[1].link: udpin://127.0.0.1:14549 binds port 14549" in line
     data["vehicles"]["list"][0]["link"] = "udpin://10.0.0.1:14549"  # type: ignore[index]
     data["vehicles"]["list"][1]["link"] = "udpin://10.0.1.1:14549"  # type: ignore[index]
     assert len(set(load_mission(write(tmp_path, data)).links())) == 2  # two interfaces

@@ -1,39 +1,47 @@
-"""Pre-flight for one vehicle: link and identity, health, offboard, arming.
+"""Bring-up of one vehicle: link and identity, what it reports, parameters, offboard, arming.
 
 Each step has a deadline in vehicle time and says in one sentence why it failed, so
 ``swarm-ctl fly`` can tell the operator "vehicle 3 refused arming: Arming denied:
-no offboard signal" rather than hang. The order is PX4's: stream setpoints first
-(offboard proof of life), then switch to OFFBOARD, then arm.
+no offboard signal" rather than hang. Whether a vehicle may take off at all is the
+pre-flight check's (:mod:`swarm_ctl.flight.check`), which asks through these steps.
+The order is PX4's: stream setpoints first (offboard proof of life), then switch to
+OFFBOARD, then arm.
 """
 
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.mavlink import commands as cmd
-from swarm_ctl.mavlink import param_protocol
+from swarm_ctl.mavlink import param_protocol, px4_modes
 from swarm_ctl.mavlink.swarm import Swarm
 
 POLL = 0.05  # vehicle seconds between looks at the telemetry
 FOREIGN_WAIT = 3.0  # vehicle seconds of hearing only another system id before giving up
-PREARM_WAIT = 3.0  # vehicle seconds to wait for SYS_STATUS's pre-arm bit before trying
+#: vehicle seconds to wait for a HEARTBEAT (PX4 sends 1 Hz) newer than an unanswered
+#: command, the only source of the armed state and the mode
+STATE_WAIT = 2.5
+OFFBOARD = px4_modes.custom_mode("OFFBOARD")
+#: where bring-up tells what it did about a command it could not confirm
+Note = Callable[[str], None]
 
 
 class BringUpError(Exception):
     """A vehicle that cannot join the flight; the message says why."""
 
-    def __init__(self, vehicle_id: int, reason: str) -> None:
+    def __init__(self, vehicle_id: int, reason: str, armed: bool = False) -> None:
         super().__init__(f"vehicle {vehicle_id}: {reason}")
         self.vehicle_id = vehicle_id
         self.reason = reason
+        self.armed = armed  # it may still be armed: we could not see it disarm
 
 
-async def _until(swarm: Swarm, condition: object, timeout: float) -> bool:
+async def until(swarm: Swarm, condition: Callable[[], bool], timeout: float) -> bool:
     """Poll ``condition()`` on telemetry until true or ``timeout`` vehicle seconds pass."""
-    assert callable(condition)
     deadline = swarm.clock.now() + timeout
     while not condition():
         if swarm.clock.now() > deadline:
@@ -53,7 +61,7 @@ async def connect(swarm: Swarm, i: int, timeout: float) -> None:
         wrong = bool(fleet.foreign[i]) and swarm.clock.now() - start > FOREIGN_WAIT
         return bool(fleet.heard_system_id[i] == system_id) or wrong
 
-    await _until(swarm, settled, timeout)
+    await until(swarm, settled, timeout)
     if fleet.heard_system_id[i] == system_id:
         if fleet.autopilot[i] != mavlink2.MAV_AUTOPILOT_PX4:
             raise BringUpError(
@@ -134,91 +142,133 @@ async def apply_params(swarm: Swarm, i: int, params: dict[str, float]) -> None:
             raise BringUpError(swarm.vehicle_ids[i], exc.detail) from None
 
 
-async def limit_warnings(swarm: Swarm, i: int, max_speed: float, max_accel: float) -> list[str]:
-    """Where the vehicle's own limits are below the mission's (it would lag behind)."""
-    out = []
-    for name, wanted in (("MPC_XY_VEL_MAX", max_speed), ("MPC_ACC_HOR_MAX", max_accel)):
-        try:
-            value, _ = await param_protocol.read_param(
-                swarm.conns[i], swarm.params, swarm.system_ids[i], name
-            )
-        except param_protocol.ParamError:
-            continue  # not a PX4 multicopter parameter set: nothing to compare
-        if value < wanted:
-            out.append(
-                f"vehicle {swarm.vehicle_ids[i]}: {name} = {value:g} is below the mission's "
-                f"{wanted:g}; it will not follow faster commands (set flight.px4_params)"
-            )
-    return out
+async def request_state(swarm: Swarm, i: int) -> None:
+    """Ask vehicle ``i`` once for what places it and its GPS, not waiting for the streams.
 
-
-async def healthy(swarm: Swarm, i: int, timeout: float) -> None:
-    """Wait until the vehicle's sensors are healthy and it is placed in the mission frame."""
-    fleet, vehicle_id = swarm.fleet, swarm.vehicle_ids[i]
-    conn = swarm.conns[i]
-    # PX4 streams HOME_POSITION slowly (0.5 Hz) and GPS_GLOBAL_ORIGIN only when the
-    # origin is set; ask for both now, as MAVSDK does for home (the origin places the
-    # local frame directly, see FleetState). Older firmware refuses: then the periodic
-    # HOME_POSITION will do.
+    PX4 streams HOME_POSITION slowly (0.5 Hz) and GPS_GLOBAL_ORIGIN only when the origin
+    is set; ask for both now, as MAVSDK does for home (the origin places the local frame
+    directly, see FleetState). GPS_RAW_INT too, which the stub streams only on request.
+    Refusals are expected and harmless: older firmware refuses the origin (then the
+    periodic HOME_POSITION will do), and PX4 denies GPS_RAW_INT while streaming it anyway.
+    """
     for message_id in (
         mavlink2.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
         mavlink2.MAVLINK_MSG_ID_HOME_POSITION,
+        mavlink2.MAVLINK_MSG_ID_GPS_RAW_INT,
     ):
         with contextlib.suppress(cmd.CommandError):
             await cmd.command_long(
-                conn,
-                fleet,
+                swarm.conns[i],
+                swarm.fleet,
                 swarm.acks,
                 swarm.clock,
                 mavlink2.MAV_CMD_REQUEST_MESSAGE,
                 (message_id,),
             )
 
-    def located() -> bool:
-        return bool(fleet.sensors_ok[i] and fleet.located[i])
 
-    if not await _until(swarm, located, timeout):
-        missing = [
-            name
-            for name, ok in (
-                ("sensors healthy", fleet.sensors_ok[i]),
-                ("home position known", fleet.located[i]),
+async def read_params(swarm: Swarm, i: int, names: Sequence[str]) -> dict[str, float | str]:
+    """Each parameter's value on vehicle ``i``, or why it could not be read."""
+    out: dict[str, float | str] = {}
+    for name in names:
+        try:
+            out[name], _ = await param_protocol.read_param(
+                swarm.conns[i], swarm.params, swarm.system_ids[i], name
             )
-            if not ok
-        ]
-        raise BringUpError(
-            vehicle_id, f"not ready after {timeout:g} s: missing {', '.join(missing)}"
-        )
-    # The pre-arm bit is only a hint: if it stays clear, arming will be refused and
-    # PX4's own STATUSTEXT says why, which tells the operator more than "not armable".
-    await _until(swarm, lambda: bool(fleet.prearm_ok[i]), PREARM_WAIT)
+        except param_protocol.ParamError as exc:
+            out[name] = exc.detail
+    return out
 
 
-async def offboard_and_arm(swarm: Swarm, i: int) -> None:
-    """Stream zero-velocity setpoints, switch to OFFBOARD, arm; raise on refusal."""
+async def offboard_and_arm(swarm: Swarm, i: int, note: Note | None = None) -> None:
+    """Stream zero-velocity setpoints, switch to OFFBOARD, arm; raise on refusal.
+
+    Never leaves a half-done command behind: a mode change or an ARM whose COMMAND_ACK
+    never came is judged by the vehicle's next HEARTBEAT. Done as asked, the vehicle
+    goes on (``note`` says so); armed but not usable, it is disarmed again; and a
+    vehicle whose state cannot be read after an ARM is sent a DISARM to be sure. The
+    raised :class:`BringUpError` says (``armed``) if it may still be armed.
+    """
     fleet, vehicle_id = swarm.fleet, swarm.vehicle_ids[i]
+    tell = note or (lambda _message: None)
     row = np.zeros(swarm.fleet.n, bool)
     row[i] = True
     swarm.start_streaming(row)
     sent = swarm.setpoints_sent
     # two setpoint periods of proof of life before the switch (PX4 needs one)
-    await _until(swarm, lambda: swarm.setpoints_sent >= sent + 2, 2.0)
-    conn = swarm.conns[i]
+    await until(swarm, lambda: swarm.setpoints_sent >= sent + 2, 2.0)
     try:
-        await cmd.command_long(
-            conn,
-            fleet,
-            swarm.acks,
-            swarm.clock,
-            mavlink2.MAV_CMD_DO_SET_MODE,
-            cmd.set_mode_params("OFFBOARD"),
+        await _confirmed(
+            swarm, i, mavlink2.MAV_CMD_DO_SET_MODE, cmd.set_mode_params("OFFBOARD"), tell
         )
-        await cmd.command_long(
-            conn, fleet, swarm.acks, swarm.clock, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,)
-        )
+        await _confirmed(swarm, i, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), tell)
     except cmd.CommandError as exc:
         swarm.stop_streaming(row)
-        raise BringUpError(vehicle_id, exc.detail) from None
-    if not await _until(swarm, lambda: bool(fleet.armed[i]), 3.0):
+        armed = exc.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM and exc.result == NO_ANSWER
+        still = armed and not await undo_arm(swarm, i, tell, "its ARM was not acknowledged")
+        raise BringUpError(vehicle_id, exc.detail, armed=still) from None
+    if not await until(swarm, lambda: bool(fleet.armed[i]), 3.0):
         swarm.stop_streaming(row)
-        raise BringUpError(vehicle_id, "arming was accepted but the vehicle does not report armed")
+        still = not await undo_arm(swarm, i, tell, "it accepted arming but never reported armed")
+        reason = "arming was accepted but the vehicle does not report armed"
+        raise BringUpError(vehicle_id, reason, armed=still)
+
+
+NO_ANSWER = "no answer"  # CommandError.result when no COMMAND_ACK came
+
+
+def _usable(swarm: Swarm, i: int, command: int) -> bool:
+    """Whether the state shows ``command`` of :func:`offboard_and_arm` done as asked."""
+    fleet = swarm.fleet
+    if command == mavlink2.MAV_CMD_DO_SET_MODE:
+        return bool(fleet.custom_mode[i] == OFFBOARD)
+    return bool(fleet.armed[i] and fleet.custom_mode[i] == OFFBOARD)
+
+
+async def _fresh_state(swarm: Swarm, i: int) -> bool:
+    """Until a HEARTBEAT newer than now arrives (True), or STATE_WAIT passes (False)."""
+    since = swarm.clock.now()
+    return await until(swarm, lambda: bool(swarm.fleet.heartbeat_at[i] > since), STATE_WAIT)
+
+
+async def _confirmed(
+    swarm: Swarm, i: int, command: int, params: tuple[float, ...], note: Note
+) -> None:
+    """``command`` acknowledged, or, when no ACK came, seen done in the vehicle's state."""
+    try:
+        await cmd.command_long(
+            swarm.conns[i], swarm.fleet, swarm.acks, swarm.clock, command, params
+        )
+    except cmd.CommandError as exc:
+        if exc.result != NO_ANSWER or not await _fresh_state(swarm, i):
+            raise
+        if not _usable(swarm, i, command):
+            raise
+        what = cmd.NAMES.get(command, f"command {command}")
+        note(
+            f"vehicle {swarm.vehicle_ids[i]}: {what} not acknowledged, but it reports "
+            f"{swarm.fleet.mode(i)}{', armed' if swarm.fleet.armed[i] else ''}: going on"
+        )
+
+
+async def undo_arm(swarm: Swarm, i: int, note: Note, why: str) -> bool:
+    """Disarm vehicle ``i``, still on the ground, that will not fly (``why``); True once a
+    fresh HEARTBEAT shows it disarmed. Never forced: PX4 refuses to disarm in the air."""
+    fleet, vehicle_id = swarm.fleet, swarm.vehicle_ids[i]
+    if await _fresh_state(swarm, i) and not fleet.armed[i]:
+        return True  # nothing was done: nothing to undo
+    for _ in range(2):
+        with contextlib.suppress(cmd.CommandError):  # its ACK may be lost as well
+            await cmd.command_long(
+                swarm.conns[i],
+                fleet,
+                swarm.acks,
+                swarm.clock,
+                mavlink2.MAV_CMD_COMPONENT_ARM_DISARM,
+                (0.0,),
+            )
+        if await _fresh_state(swarm, i) and not fleet.armed[i]:
+            note(f"vehicle {vehicle_id}: disarmed again on the ground: {why}")
+            return True
+    note(f"vehicle {vehicle_id}: may still be armed on the ground ({why}); disarm it by hand")
+    return False

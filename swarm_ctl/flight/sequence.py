@@ -16,9 +16,10 @@ from collections.abc import Sequence
 import numpy as np
 
 from swarm_ctl.clock import Ticker
-from swarm_ctl.flight import actions, bringup
+from swarm_ctl.flight import actions, bringup, check, outcome
 from swarm_ctl.flight.journal import FlightLogLike, FlightResult, Journal, Phase
 from swarm_ctl.flight.operator import OPERATOR_ACTIONS
+from swarm_ctl.flight.signals import Stopped, unless_stopped
 from swarm_ctl.flight.tick import FormationTick, TickResult, altitude_rate, climbed, position_hold
 from swarm_ctl.mavlink.fleet import BoolArray, FloatArray
 from swarm_ctl.mavlink.swarm import Swarm
@@ -74,13 +75,17 @@ class Flight:
         self.params = mission.control_params
         self.dt = 1.0 / self.settings.control_rate
         self.envelope = envelope.Envelope.from_mission(mission)
-        self.tick = FormationTick(self.params, self.envelope, self.dt)
+        self.tick = FormationTick(
+            self.params, self.envelope, self.dt, lead=self.settings.response_time
+        )
         self.interventions = envelope.InterventionMonitor(swarm.vehicle_ids)
         n = self.fleet.n
         self.ready = np.zeros(n, bool)  # passed pre-flight
         self.logged = np.zeros(n, bool)  # took off: the trajectory's vehicles
         self.active = np.zeros(n, bool)  # in the formation
         self.flying = np.zeros(n, bool)  # armed by us and not yet handed off
+        self.armed_by_us = np.zeros(n, bool)  # ever: whose end state the outcome judges
+        self.separation = outcome.SeparationRecord(swarm.vehicle_ids, mission.safety_radius)
         self.v_cmd = np.zeros((n, 2))  # the setpoints sent last
         self.vz_cmd = np.zeros(n)
         self.hold_xy = np.zeros((n, 2))
@@ -91,6 +96,7 @@ class Flight:
         self._last_states = -math.inf
         self._side_tasks: set[asyncio.Task[None]] = set()  # commands to dropped vehicles
         self._operator: str | None = None  # an operator's command, acted on next tick
+        self._failure: str | None = None  # something outside failed (the simulator died)
 
     # -- the sequence ---------------------------------------------------------------------
 
@@ -121,19 +127,42 @@ class Flight:
                 await monitor
             self.result.phase = self.phase
             self.result.t_end = self.clock.now()
+            self._record_end()
             self._publish_snapshot()
             self.log.flush()
         return self.result
+
+    def _record_end(self) -> None:
+        """Who took off, and the state the telemetry leaves every vehicle we armed in."""
+        ids = self.swarm.vehicle_ids
+        self.result.took_off = [int(ids[i]) for i in np.flatnonzero(self.logged)]
+        heard = self.fleet.link_ok(self.clock.now(), self.settings.link_timeout)
+        self.result.end_states = outcome.end_states(ids, self.armed_by_us, self.fleet.armed, heard)
+        self.result.separation_breaches = self.separation.breaches
 
     def _set_phase(self, phase: Phase, **fields: object) -> None:
         self.phase = phase
         self.journal.phase(phase, **fields)
 
     def _check_stop(self) -> None:
+        if self._failure is not None:
+            raise Abort(self._failure)
         if self._operator is not None:
             raise Abort(f"operator: {self._operator} all", OPERATOR_ACTIONS[self._operator])
         if self.stop.is_set():
             raise Abort("stopped by operator (signal)")
+
+    def simulator_died(self, reason: str, abort: bool = True) -> None:
+        """The simulator flying the vehicles is gone: say so, and (``abort``: the one
+        process that flew them all, the stub) end the flight at its next tick rather than
+        wait for every vehicle to fall silent. One PX4 instance is one vehicle: that one
+        is dropped as silent and the others fly on."""
+        died = self.result.simulator_died
+        self.result.simulator_died = f"{died}; {reason}" if died else reason
+        self.journal.event("error", message=reason)
+        self.journal.message = reason
+        if abort and self._failure is None:
+            self._failure = reason
 
     def operator(self, action: str) -> str:
         """An operator's command to the whole swarm (hold, land, rtl or abort all): the
@@ -151,49 +180,67 @@ class Flight:
         return f"{action} all: every flying vehicle goes to {then}"
 
     async def _preflight(self) -> None:
-        """Links, identities, stream rates and health of every vehicle.
+        """The pre-flight check (:mod:`swarm_ctl.flight.check`), then stream rates and
+        the mission's PX4 parameters on the vehicles it found ready.
 
         A wrong or duplicate system id is a configuration error and stops the mission
-        before anything arms. A vehicle that is silent or never gets ready is left on
-        the ground (``refusal``) and the mission goes on if enough others are ready.
+        before anything arms. A vehicle the check finds not ready is left on the ground
+        (``refusal``) and the mission goes on if ``min_vehicles`` are ready; with fewer
+        it stops there (``result.not_ready``), nothing armed. The parameters ``fly``
+        sets are set after the check, so a value still to be set never refuses a vehicle.
         """
         self._set_phase(Phase.CONNECT)
         # the kernels must be loaded before the 20 Hz loop needs them (``fly`` did it
         # before opening any link, so this is one step unless driven some other way)
         await asyncio.to_thread(self.tick.controller.warm_up)
-        rows = list(range(self.fleet.n))
-        timeout = self.settings.connect_timeout
-        failures = await actions.gather_rows(
-            rows, lambda i: bringup.connect(self.swarm, i, timeout)
-        )
-        self._check_stop()
-        identity = bringup.check_identities(self.swarm)
-        identity += [
-            str(e)
-            for e in failures.values()
-            if isinstance(e, bringup.BringUpError) and "system id" in e.reason
-        ]
-        if identity:
-            for problem in identity:
+        # the check can wait twice connect_timeout for a vehicle: Ctrl-C ends it at once
+        try:
+            report = await unless_stopped(check.run(self.swarm, self.mission), self.stop)
+        except Stopped as exc:
+            raise Abort(str(exc)) from None
+        self.result.preflight = report
+        self._check_stop()  # an operator's command from a viewer
+        self._log_check(report)
+        wiring = report.problems + report.wiring
+        if wiring:
+            for problem in wiring:
                 self.journal.event("refusal", message=problem)
-            raise PreflightError("; ".join(identity))
-        ok = [i for i in rows if i not in failures]
-        failures |= await actions.gather_rows(ok, self._ready)
+            self.result.not_ready = True
+            raise PreflightError("; ".join(wiring))
+        failures: dict[int, BaseException] = {
+            i: bringup.BringUpError(v.vehicle_id, f"not ready: {v.reason}")
+            for i, v in enumerate(report.verdicts)
+            if not v.ready
+        }
         self._exclude(failures)
-        self.ready = np.array([i not in failures for i in rows])
-        self._require(int(self.ready.sum()), "ready", failures)
+        self.ready = np.array([v.ready for v in report.verdicts])
+        try:
+            self._require(int(self.ready.sum()), "ready", failures)
+        except PreflightError:
+            self.result.not_ready = True
+            raise
+        ready = [int(i) for i in np.flatnonzero(self.ready)]
+        configured = await actions.gather_rows(ready, self._configure)
+        self._exclude(configured)
+        self.ready[list(configured)] = False
+        self._require(int(self.ready.sum()), "ready", failures | configured)
 
-    async def _ready(self, i: int) -> None:
-        """Stream rates, PX4 parameters, limit checks and health of vehicle row ``i``."""
+    def _log_check(self, report: check.CheckReport) -> None:
+        """Every verdict to the log; what will change (and lags) to the operator too."""
+        for fields in report.events():
+            self.journal.event("preflight", **fields)
+            for note in fields["notes"]:
+                self.journal.message = f"vehicle {fields['vehicle']}: {note}"
+
+    async def _configure(self, i: int) -> None:
+        """Stream rates and the mission's PX4 parameters on vehicle row ``i``."""
         await bringup.request_rates(self.swarm, i, self.settings.telemetry_rates)
         await bringup.apply_params(self.swarm, i, self.settings.px4_params)
-        limits = self.mission.limits
-        for warning in await bringup.limit_warnings(
-            self.swarm, i, limits.max_speed, limits.max_accel
-        ):
-            self.journal.event("info", message=warning)
-            self.journal.message = warning
-        await bringup.healthy(self.swarm, i, self.settings.connect_timeout)
+
+    def _note(self, message: str) -> None:
+        """What bring-up did about a command it could not confirm, for the log."""
+        self.journal.event("info", message=message)
+        self.journal.message = message
 
     def _exclude(self, failures: dict[int, BaseException]) -> None:
         for i, exc in failures.items():
@@ -213,8 +260,13 @@ class Flight:
         rows = [int(i) for i in np.flatnonzero(self.ready)]
 
         async def arm(i: int) -> None:
-            await bringup.offboard_and_arm(self.swarm, i)
-            self.flying[i] = True
+            try:
+                await bringup.offboard_and_arm(self.swarm, i, self._note)
+            except bringup.BringUpError as exc:
+                if exc.armed:  # it armed and could not be disarmed: ours to land
+                    self.armed_by_us[i] = True
+                raise
+            self.flying[i] = self.armed_by_us[i] = True
 
         failures = await actions.gather_rows(rows, arm)
         self._exclude(failures)
@@ -239,11 +291,12 @@ class Flight:
             self._supervise(t)
             pos, alt = self.fleet.pos, self.fleet.alt  # the telemetry, read once per tick
             if self.phase is Phase.CLIMB:
-                self._climb_tick(pos, alt)
-                if climbed(self.alt_sp, alt, self.active):
+                if not climbed(self.alt_sp, alt, self.active):
+                    self._climb_tick(pos, alt)
+                else:  # the formation's first tick is this one: no phase without a law
                     self._set_phase(Phase.FORMATION)
                     self.v_cmd = np.where(self.active[:, None], self.fleet.vel, 0.0)
-            else:
+            if self.phase is not Phase.CLIMB:
                 self._formation_tick(t, pos, alt, self.dt)
                 if self.phase is Phase.FORMATION:
                     arrived_at = self._check_arrival(t, pos, arrived_at)
@@ -288,10 +341,15 @@ class Flight:
 
     def _formation_tick(self, t: float, pos: FloatArray, alt: FloatArray, dt: float) -> None:
         vz = self._altitude_rate(alt)
-        tick = self.tick.step(t, pos, alt, self.v_cmd, vz, self.vz_cmd, self.active)
+        vel, delay = self.fleet.vel, self._delay(t)
+        tick = self.tick.step(
+            t, pos, alt, self.v_cmd, vz, self.vz_cmd, self.active, vel, delay=delay
+        )
         assert tick.envelope is not None  # the flight always has one
         self._send(tick.envelope)
         self.last = tick
+        if self.phase is Phase.HOLD and self.tick.memory.formed:
+            self.result.formed = True  # held at the target
         self.result.final_formation_error = tick.law.formation_error
         for ev in tick.law.events:
             self.journal.core_event(ev)
@@ -299,18 +357,37 @@ class Flight:
             self._last_states = t
             self._log_states(t, pos, tick.law.leader)
 
+    def _delay(self, now: float) -> FloatArray:
+        """How late each vehicle's state is by the time our setpoint reaches it: the age
+        of its position sample plus the link's round trip (the sample left the vehicle
+        half a trip before it arrived; our setpoint lands half a trip after we send
+        it), each capped at link_timeout."""
+        cap = self.settings.link_timeout
+        age = np.clip(now - self.fleet.local_heard, 0.0, cap)
+        rtt = np.clip(np.nan_to_num(self.fleet.rtt, nan=0.0), 0.0, cap)
+        return age + rtt
+
     def _send(self, out: envelope.EnvelopeResult) -> None:
         self.v_cmd = np.where(self.active[:, None], out.v, 0.0)
         self.vz_cmd = np.where(self.active, out.vz, 0.0)
         self.swarm.publish(self.v_cmd, self.vz_cmd, self.active)
         t = self.clock.now()
         self.journal.envelope(t, self.interventions.update(t, out))
+        heard = self.fleet.link_ok(t, self.settings.link_timeout)
+        self.separation.update(t, out.interventions, heard)
 
     def _log_states(self, t: float, pos: FloatArray, leader: int) -> None:
+        """One trajectory sample of every vehicle that took off; a silent one's position
+        is unknown (NaN), not its last report frozen in place."""
         rows = self.logged
         leader_vehicle_id = self.swarm.vehicle_ids[leader] if leader >= 0 else None
         vehicle_ids = [self.swarm.vehicle_ids[i] for i in np.flatnonzero(rows)]
-        self.log.states(t, vehicle_ids, pos[rows], self.fleet.vel[rows], leader_vehicle_id)
+        stale = ~self.fleet.link_ok(t, self.settings.link_timeout)[rows]
+        p, v = pos[rows], self.fleet.vel[rows]
+        if stale.any():
+            p, v = p.copy(), v.copy()
+            p[stale] = v[stale] = np.nan
+        self.log.states(t, vehicle_ids, p, v, leader_vehicle_id)
 
     def _check_arrival(self, t: float, pos: FloatArray, arrived_at: float | None) -> float | None:
         leader = self.last.law.leader if self.last is not None else -1

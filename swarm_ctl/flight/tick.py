@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 
 from swarm_ctl.control import Controller, ControllerMemory, ControlParams, StepResult
 from swarm_ctl.control import velocity_setpoint as integrate_setpoint
+from swarm_ctl.flight.predict import Predictor
 from swarm_ctl.safety import envelope
 from swarm_ctl.safety.envelope import Envelope, EnvelopeResult
 
@@ -35,12 +36,20 @@ class TickResult(NamedTuple):
 
 
 class FormationTick:
-    """The control law, its memory and the envelope of one mission, stepped per period."""
+    """The control law, its memory and the envelope of one mission, stepped per period.
 
-    def __init__(self, params: ControlParams, env: Envelope | None, dt: float) -> None:
+    ``lead`` is the vehicles' velocity time constant τ: the law acts on where each
+    vehicle is going (:class:`~swarm_ctl.flight.predict.Predictor`), not on the position
+    it has left behind (docs/control-law.md, "Acting on where the vehicles are going").
+    """
+
+    def __init__(
+        self, params: ControlParams, env: Envelope | None, dt: float, lead: float = 0.0
+    ) -> None:
         self.params = params
         self.envelope = env
         self.dt = dt
+        self.predictor = Predictor(lead, dt)
         self.controller = Controller(params)
         self.memory: ControllerMemory = self.controller.initial_memory()
 
@@ -53,16 +62,23 @@ class FormationTick:
         vz_request: FloatArray,
         vz_prev: FloatArray,
         active: BoolArray,
+        vel: FloatArray | None = None,
         damping_velocity: FloatArray | None = None,
+        delay: FloatArray | None = None,
     ) -> TickResult:
-        """Setpoints for every vehicle at time ``t`` from measured ``pos`` and ``alt``.
+        """Setpoints for every vehicle at time ``t`` from measured ``pos``, ``vel``, ``alt``.
 
         ``v_prev``/``vz_prev`` are the setpoints sent last period: the law damps on
         ``v_prev`` (see docs/control-law.md) unless ``damping_velocity`` is given, the
         setpoint rule integrates from it, and the envelope limits the change from it.
+        The law sees the predicted positions (``vel`` None: ``pos``; ``delay`` (N,): each
+        vehicle's sample age plus round trip, None: no delay); the envelope judges the
+        measured ``pos``.
         """
         damping = v_prev if damping_velocity is None else damping_velocity
-        law, self.memory = self.controller.step(self.memory, pos, damping, active, t)
+        self.predictor.record(v_prev)
+        ahead = self.predictor.predict(pos, vel, delay)
+        law, self.memory = self.controller.step(self.memory, ahead, damping, active, t)
         v = integrate_setpoint(v_prev, law.u, self.dt, self.params)
         if self.envelope is None:
             return TickResult(law, v, vz_request, None)

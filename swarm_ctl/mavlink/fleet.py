@@ -45,6 +45,9 @@ HEALTH_REQUIRED = (
 ORIGIN_UNKNOWN = 0
 ORIGIN_FROM_HOME = 1  # solved from HOME_POSITION
 ORIGIN_REPORTED = 2  # GPS_GLOBAL_ORIGIN: preferred, it is the projection reference itself
+#: GPS_RAW_INT.satellites_visible when the receiver does not know (common.xml: "255 if
+#: unknown"; pymavlink names no constant for it)
+SATELLITES_UNKNOWN = 255
 _TURN_STEP = 1.0  # m, central-difference step for the convergence angle
 #: PX4's MPC_XY_VEL_MAX default, m/s: "absolute maximum for all velocity controlled
 #: modes" (src/modules/mc_pos_control/multicopter_position_control_limits_params.yaml).
@@ -54,6 +57,10 @@ PX4_XY_VEL_MAX = 12.0
 SPEED_LIMIT_FACTOR = 2.0
 JUMP_MARGIN = 2.0  # m, on top of speed × time: samples read in one burst after a stall
 JUMP_CONFIRM = 10  # consecutive consistent samples that make a jump real (1/3 s of PX4's 30 Hz)
+
+
+#: How far one longer TIMESYNC round trip moves the estimate toward itself.
+RTT_RISE = 0.1
 
 
 def _nan(n: int, *shape: int) -> FloatArray:
@@ -84,6 +91,7 @@ class FleetState:
     n: int = 0
     heard_system_id: IntArray = field(init=False)  # the expected id once it sent HEARTBEAT, else 0
     heard: FloatArray = field(init=False)  # local monotonic time of the last message
+    heartbeat_at: FloatArray = field(init=False)  # ... and of the autopilot's last HEARTBEAT
     boot_s: FloatArray = field(init=False)  # vehicle time (time_boot_ms) of the last stamp
     autopilot: IntArray = field(init=False)  # MAV_AUTOPILOT of the flight controller
     custom_mode: IntArray = field(init=False)
@@ -101,7 +109,11 @@ class FleetState:
     battery: FloatArray = field(init=False)  # remaining fraction
     charge_state: IntArray = field(init=False)  # MAV_BATTERY_CHARGE_STATE (0 unknown)
     sensors_ok: BoolArray = field(init=False)
+    sensor_faults: IntArray = field(init=False)  # HEALTH_REQUIRED bits not all three set
     prearm_ok: BoolArray = field(init=False)
+    sys_status_heard: BoolArray = field(init=False)  # a SYS_STATUS ever came
+    gps_fix: IntArray = field(init=False)  # GPS_RAW_INT fix_type (GPS_FIX_TYPE), -1 unheard
+    gps_satellites: IntArray = field(init=False)  # satellites visible, -1 unknown
     received: IntArray = field(init=False)
     lost: IntArray = field(init=False)
     last_seq: IntArray = field(init=False)
@@ -124,6 +136,7 @@ class FleetState:
         self.projection = MapProjection(self.home[0], self.home[1])
         self.heard_system_id = np.zeros(n, np.int64)
         self.heard = np.full(n, -math.inf)
+        self.heartbeat_at = np.full(n, -math.inf)
         self.boot_s = _nan(n)
         self.autopilot = np.full(n, -1, np.int64)
         self.custom_mode = np.zeros(n, np.int64)
@@ -143,7 +156,11 @@ class FleetState:
         self.battery = _nan(n)
         self.charge_state = np.zeros(n, np.int64)
         self.sensors_ok = np.zeros(n, bool)
+        self.sensor_faults = np.zeros(n, np.int64)
         self.prearm_ok = np.zeros(n, bool)
+        self.sys_status_heard = np.zeros(n, bool)
+        self.gps_fix = np.full(n, -1, np.int64)
+        self.gps_satellites = np.full(n, -1, np.int64)
         self.received = np.zeros(n, np.int64)
         self.lost = np.zeros(n, np.int64)
         self.last_seq = np.full(n, -1, np.int64)
@@ -193,6 +210,7 @@ class FleetState:
         if msg.type == mavlink2.MAV_TYPE_GCS:  # another ground station on the link
             return
         self.heard_system_id[i] = msg.get_srcSystem()
+        self.heartbeat_at[i] = now
         self.autopilot[i] = msg.autopilot
         self.custom_mode[i] = msg.custom_mode
         self.armed[i] = bool(msg.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
@@ -289,8 +307,10 @@ class FleetState:
         present = msg.onboard_control_sensors_present
         enabled = msg.onboard_control_sensors_enabled
         health = msg.onboard_control_sensors_health
-        self.sensors_ok[i] = (present & enabled & health & need) == need
+        self.sensor_faults[i] = need & ~(present & enabled & health)
+        self.sensors_ok[i] = self.sensor_faults[i] == 0
         self.prearm_ok[i] = bool(health & mavlink2.MAV_SYS_STATUS_PREARM_CHECK)
+        self.sys_status_heard[i] = True
         self._remaining(i, msg.battery_remaining)
 
     def _extended(self, i: int, msg: Any, now: float) -> None:
@@ -305,13 +325,22 @@ class FleetState:
         if percent >= 0:
             self.battery[i] = percent / 100.0
 
+    def _gps_raw(self, i: int, msg: Any, now: float) -> None:
+        self.gps_fix[i] = msg.fix_type
+        sats = msg.satellites_visible
+        self.gps_satellites[i] = -1 if sats == SATELLITES_UNKNOWN else sats
+
     def _statustext(self, i: int, msg: Any, now: float) -> None:
         self.texts[i].append((now, msg.severity, msg.text))
 
     def _timesync(self, i: int, msg: Any, now: float) -> None:
         # Our request carried ts1 = our monotonic ns; the answer echoes it with tc1 ≠ 0.
+        # A sample can only be too long (a stall of ours or of the vehicle adds to it):
+        # the estimate follows a shorter sample at once and a longer one by a tenth.
         if msg.tc1 != 0 and msg.ts1 > 0:
-            self.rtt[i] = max(0.0, now - msg.ts1 / 1e9)
+            sample = max(0.0, now - msg.ts1 / 1e9)
+            old = self.rtt[i]
+            self.rtt[i] = sample if not old <= sample else old + RTT_RISE * (sample - old)
 
     # -- derived views -----------------------------------------------------------------
 
@@ -387,6 +416,7 @@ _HANDLERS = {
     "SYS_STATUS": FleetState._sys_status,
     "EXTENDED_SYS_STATE": FleetState._extended,
     "BATTERY_STATUS": FleetState._battery,
+    "GPS_RAW_INT": FleetState._gps_raw,
     "STATUSTEXT": FleetState._statustext,
     "TIMESYNC": FleetState._timesync,
 }

@@ -45,6 +45,8 @@ EventKind = Literal[
     "error",
     "info",
     "formation",
+    "preflight",
+    "outcome",
 ]
 RESERVED_FIELDS = frozenset({"t", "wall", "kind"})
 

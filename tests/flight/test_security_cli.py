@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from swarm_ctl.flight.outcome import Exit
 from swarm_ctl.mission import MissionError, load_mission
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -58,7 +59,7 @@ def test_a_world_readable_key_in_the_mission_is_refused_in_one_line(tmp_path: Pa
     key = _key(tmp_path, 0o644)
     path = _mission(tmp_path, signing_key_file=key.name)
     out = _run("fly", str(path), "--no-live", "--log", str(tmp_path / "log"))
-    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert out.returncode == Exit.BAD_INPUT and "Traceback" not in out.stderr
     assert out.stderr.strip().splitlines() == [
         f"{path}: security.signing_key_file: {key}: permissions 0644 are too open, the "
         f"signing key must be private to its owner (chmod 600 {key})"
@@ -69,9 +70,10 @@ def test_a_world_readable_key_in_the_mission_is_refused_in_one_line(tmp_path: Pa
 def test_the_option_overrides_the_mission_and_says_what_is_wrong(tmp_path: Path) -> None:
     path = _mission(tmp_path, signing_key_file="elsewhere.key")
     missing = tmp_path / "missing.key"
-    for command in ("fly", "watch"):
-        out = _run(command, str(path), "--no-live", "--signing-key-file", str(missing))
-        assert out.returncode == 2 and "Traceback" not in out.stderr
+    for command in ("fly", "watch", "check"):
+        live = [] if command == "check" else ["--no-live"]
+        out = _run(command, str(path), *live, "--signing-key-file", str(missing))
+        assert out.returncode == Exit.BAD_INPUT and "Traceback" not in out.stderr
         assert out.stderr.strip().splitlines() == [f"--signing-key-file: {missing}: no such file"]
 
 
@@ -81,6 +83,6 @@ def test_px4_sitl_with_a_key_is_refused_before_anything_starts(tmp_path: Path) -
         "fly", str(_mission(tmp_path)), "--no-live", "--sitl", "px4", "--px4-bundle",
         str(tmp_path), "--signing-key-file", str(key), "--log", str(tmp_path / "log"),
     )  # fmt: skip
-    assert out.returncode == 1 and "Traceback" not in out.stderr
+    assert out.returncode == Exit.NOT_STARTED and "Traceback" not in out.stderr
     assert "--sitl px4 does not install a signing key in PX4 SITL" in out.stderr.splitlines()[-1]
     assert not (tmp_path / "log").exists()

@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 from swarm_ctl.flight.embedded_stub import StubError, StubOptions, wiring_for
+from swarm_ctl.flight.outcome import Exit
 from swarm_ctl.mavlink.links import parse_link, px4_sitl_link
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -63,11 +64,12 @@ def _fly(tmp_path: Path, vehicles: dict, *args: str) -> subprocess.CompletedProc
 
 
 def test_fly_refuses_a_stub_it_cannot_wire_and_px4_with_links(tmp_path: Path) -> None:
-    """One line naming the problem, exit 1, before anything starts (no log directory)."""
+    """One line naming the problem, exit 9 (nothing took off), before anything starts (no
+    log directory)."""
     region = {"x": [0, 30], "y": [0, 30], "seed": 7}
     radio = {"count": 5, "start_region": region, "link": "udpout://10.0.0.2:14550"}
     out = _fly(tmp_path, radio, "--sitl", "stub")
-    assert out.returncode == 1 and "Traceback" not in out.stderr
+    assert out.returncode == Exit.NOT_STARTED and "Traceback" not in out.stderr
     assert (
         out.stderr.strip()
         .splitlines()[-1]
@@ -77,7 +79,7 @@ def test_fly_refuses_a_stub_it_cannot_wire_and_px4_with_links(tmp_path: Path) ->
         )
     )
     out = _fly(tmp_path, radio, "--sitl", "px4", "--px4-bundle", str(tmp_path))
-    assert out.returncode == 1 and "Traceback" not in out.stderr
+    assert out.returncode == Exit.NOT_STARTED and "Traceback" not in out.stderr
     assert (
         out.stderr.strip()
         .splitlines()[-1]

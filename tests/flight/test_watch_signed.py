@@ -35,7 +35,9 @@ async def test_watch_with_the_key_hears_the_signed_stub_and_refuses_a_forger(
     key = read_key_file(key_path)
     mission = line_formation(N)
     base = free_base_port(N)
-    options = StubOptions(speed=SPEED, base_port=base, signing_key_file=key_path)
+    options = StubOptions(
+        speed=SPEED, base_port=base, signing_key_file=key_path, extra_args=["--no-gcs-link"]
+    )
     async with EmbeddedStub(mission, tmp_path / "stub", options) as process:
         assert process.ready_line.endswith(", signing")
         links = watch_links(mission, base_port=base)

@@ -32,6 +32,7 @@ from jsonschema import Draft202012Validator
 from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.flight.fly import FlyOptions, FlyOutcome, fly
+from swarm_ctl.flight.outcome import Exit
 from swarm_ctl.mavlink.signing import read_key_file
 from swarm_ctl.mission import load_mission
 from swarm_ctl.record.trajectory import read_trajectory
@@ -145,7 +146,8 @@ async def fly_with_intruder(tmp: Path, signed: bool) -> tuple[FlyOutcome, dict[s
         log_dir=tmp / "log",
         sitl_speed=5.0,
         base_port=controller_base,
-        stub_args=["--bind-base-port", str(vehicle_base)],  # where the intruder aims
+        # where the intruder aims; no ground-station link (14550 is this machine's, shared)
+        stub_args=["--bind-base-port", str(vehicle_base), "--no-gcs-link"],
         live=False,
         viewers=[watch],
         signing_key=key,
@@ -215,6 +217,7 @@ def test_signed_the_controller_folds_in_none_of_it(
     r = outcome.result
     assert r.ok, r.reason
     assert str(r.phase) == "done" and r.arrived and not r.drops
+    assert outcome.verdict.code == Exit.OK, outcome.verdict.as_dict()
     log = outcome.log_dir
     evs = events(log)
     hold = [e for e in evs if e["kind"] == "phase" and e["phase"] == "hold"]

@@ -267,7 +267,8 @@ async def test_refusals_are_reported_once_then_once_a_period(key: SigningKey) ->
 
 async def test_a_signed_shared_link_serves_every_vehicle() -> None:
     """Three stub vehicles started with the key on one port, the swarm with the same
-    key: every vehicle connects, is healthy and placed where the stub says it is."""
+    key: every vehicle connects, answers its requests and is placed where the stub says
+    it is."""
     port = free_udp_port()
     ids = [1, 2, 3]
     config = StubConfig(
@@ -284,7 +285,8 @@ async def test_a_signed_shared_link_serves_every_vehicle() -> None:
         await swarm.open()
         try:
             await asyncio.gather(*(bringup.connect(swarm, i, 10.0) for i in range(3)))
-            await asyncio.gather(*(bringup.healthy(swarm, i, 10.0) for i in range(3)))
+            await asyncio.gather(*(bringup.request_state(swarm, i) for i in range(3)))
+            assert await bringup.until(swarm, lambda: bool(swarm.fleet.located.all()), 10.0)
             truth = [v["position"][:2] for v in stub.truth()["vehicles"]]
             assert np.allclose(swarm.fleet.pos, truth, atol=0.01)
             assert swarm.endpoints[0].rejected == {} and swarm.security_reports() == []

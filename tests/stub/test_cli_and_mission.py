@@ -135,7 +135,8 @@ async def test_collision_recorded_in_flight(base_port: int) -> None:
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_cli_ready_line_signal_and_report(tmp_path: Path, sig: int) -> None:
-    base = free_base_port(5)
+    base = free_base_port(6)
+    gcs_port = base + 5
     report = tmp_path / "report.json"
     mission = REPO / "missions" / "line_formation.yaml"
     proc = subprocess.Popen(
@@ -155,6 +156,8 @@ def test_cli_ready_line_signal_and_report(tmp_path: Path, sig: int) -> None:
             str(report),
             "--kill",
             "2@1",
+            "--gcs-port",
+            str(gcs_port),
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -165,7 +168,10 @@ def test_cli_ready_line_signal_and_report(tmp_path: Path, sig: int) -> None:
     try:
         assert proc.stdout is not None
         line = proc.stdout.readline()
-        assert line.startswith(f"sitl-stub: 5 vehicles up, sending to 127.0.0.1:{base}..{base + 4}")
+        assert line.startswith(
+            f"sitl-stub: 5 vehicles up, sending to 127.0.0.1:{base}..{base + 4}, "
+            f"GCS link to :{gcs_port}"
+        )
         # Vehicle 2 talks to base + 1 until it is killed at t = 1 s: wait for its silence.
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.bind(("127.0.0.1", base + 1))
@@ -194,6 +200,8 @@ def test_cli_ready_line_signal_and_report(tmp_path: Path, sig: int) -> None:
     v0 = data["vehicles"][0]
     assert set(v0) >= {"position", "local_ned", "mode", "armed", "log", "start"}
     assert math.dist(v0["position"][:2], v0["start"]) < 1e-3
+    assert {v["gcs_target_port"] for v in data["vehicles"]} == {gcs_port}
+    assert len({v["gcs_local_port"] for v in data["vehicles"]} - {None}) == 5
 
 
 def test_cli_rejects_bad_arguments() -> None:
@@ -300,11 +308,22 @@ def test_cli_arguments_build_the_config(tmp_path: Path) -> None:
         ["--mission", str(REPO / "missions" / "line_formation.yaml"), "--vehicles", "3",
          "--rate", "LOCAL_POSITION_NED=20", "--param", "COM_OBL_RC_ACT=4", "--drop", "0.1",
          "--latency", "0.02", "--kill", "2@30", "--battery-fail", "1@12.5", "--home",
-         "47.0,8.0,400", "--rates", "light"]
+         "47.0,8.0,400", "--rates", "light", "--battery-charge", "3=0.4"]
     )  # fmt: skip
     cfg = config_from_args(args)
+    assert cfg.faults.charges == [(3, 0.4)]
     assert len(cfg.starts()) == 3 and cfg.origin_home().alt == 400.0
     assert cfg.rate_overrides == {telemetry.LOCAL_POSITION_NED: 20.0}
     assert cfg.params == {"COM_OBL_RC_ACT": 4.0} and cfg.rates == "light"
     assert cfg.faults.kills == [(2, 30.0)] and cfg.faults.battery_fails == [(1, 12.5)]
     assert (cfg.faults.drop, cfg.faults.latency) == (0.1, 0.02)
+
+
+@pytest.mark.parametrize("flag", ["--kill=4@1", "--battery-fail=4@1", "--battery-charge=4=0.5"])
+def test_a_fault_for_a_vehicle_that_does_not_exist_is_one_line(flag: str) -> None:
+    from sitl_stub.cli import _parser, config_from_args
+
+    with pytest.raises(
+        SystemExit, match=f"sitl-stub: {flag.split('=')[0]}: no vehicle has system id 4"
+    ):
+        config_from_args(_parser().parse_args(["--vehicles", "3", flag]))

@@ -142,6 +142,8 @@
       case 'drop': return `vehicle ${e.vehicle} dropped: ${e.reason}${then(e.action)}`;
       case 'refusal': return (e.vehicle !== undefined && e.vehicle !== null ? `vehicle ${e.vehicle}: ` : '') + e.message;
       case 'formation': return `formation ${e.state}`;
+      case 'preflight': return `vehicle ${e.vehicle}: ` + (e.ready ? 'READY' : `NOT READY: ${(e.problems || []).join('; ')}`)
+        + ((e.notes || []).length ? ` (${e.notes.join('; ')})` : '');
       case 'info':
       case 'error': return String(e.message);
       case 'abort': return `abort: ${e.reason}${then(e.action)}`;
@@ -152,6 +154,7 @@
       case 'unsigned_rejected': return `${whoText(e)}: ${e.unsigned} unsigned, ${e.bad_signature} wrongly signed messages refused`;
       case 'foreign_ack': return `${whoText(e)} acknowledged command ${e.command} (result ${e.result}) sent by ${e.to.join('/')}, not us`;
       case 'implausible_position': return `${whoText(e)}: position jumped ${fmt(e.jump, 1, ' m')}, not used (${e.rejected} samples, ${e.accepted} jumps taken)`;
+      case 'outcome': return `outcome ${e.name} (exit ${e.code}): ${e.summary}`;
       default: return fieldsText(e, []);
     }
   }
