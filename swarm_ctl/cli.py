@@ -215,9 +215,10 @@ def vehicle_options(f: Callable[..., Any]) -> Callable[..., Any]:
             click.option(
                 "--sitl-speed",
                 type=click.FloatRange(min=0.1, max=100.0),
-                default=1.0,
-                show_default=True,
-                help="Run the bundled stub this many times faster than real time.",
+                default=None,
+                help="Run the bundled stub (or PX4 SITL) this many times faster than real "
+                "time [default: 1]. With the mission's links: the clock rate the vehicles "
+                "must show (default: whatever rate they agree on).",
             ),
             click.option(
                 "--base-port",
@@ -271,7 +272,7 @@ def _log_dir(given: str | None, command: str, mission: Mission) -> Path:
 
 def _fly_options(
     out: Path,
-    sitl_speed: float,
+    sitl_speed: float | None,
     base_port: int,
     stub_args: tuple[str, ...],
     sitl: str | None,
@@ -300,7 +301,7 @@ def _fly_options(
 def check(
     mission: str,
     log_dir: str | None,
-    sitl_speed: float,
+    sitl_speed: float | None,
     base_port: int,
     stub_args: tuple[str, ...],
     sitl: str | None,
@@ -345,7 +346,7 @@ def check(
 def fly(
     mission: str,
     log_dir: str | None,
-    sitl_speed: float,
+    sitl_speed: float | None,
     base_port: int,
     stub_args: tuple[str, ...],
     sitl: str | None,

@@ -33,6 +33,7 @@ from swarm_ctl.flight.px4_sitl import Px4Error, Px4Sitl, find_bundle, px4_links
 from swarm_ctl.flight.relay import EventRelay
 from swarm_ctl.flight.sequence import Flight
 from swarm_ctl.flight.signals import stop_on_signals, unless_stopped
+from swarm_ctl.flight.timebase import Expected
 from swarm_ctl.mavlink.links import SITL_BASE_PORT, Link, default_link, parse_link
 from swarm_ctl.mavlink.signing import SigningKey
 from swarm_ctl.mavlink.swarm import Swarm
@@ -50,7 +51,9 @@ class FlyOptions:
     """Command-line choices for one flight."""
 
     log_dir: Path
-    sitl_speed: float = 1.0
+    #: the bundled stub's or PX4 SITL's speed (default 1); with the mission's links, the
+    #: clock rate the vehicles must be measured at (default: whatever they agree on)
+    sitl_speed: float | None = None
     base_port: int = 14540
     stub_args: list[str] = field(default_factory=list)
     #: what flies the mission. None: the mission decides (its links are real vehicles;
@@ -94,21 +97,32 @@ def _links(mission: Mission, base_port: int) -> list[Link]:
 @contextlib.asynccontextmanager
 async def _vehicles(
     mission: Mission, opts: FlyOptions, px4: Px4Sitl | None
-) -> AsyncIterator[tuple[list[Link], VehicleClock, EmbeddedStub | Px4Sitl | None]]:
-    """Real links at wall speed, PX4 SITL in real time, or the stub at ``sitl_speed``;
-    the third is the simulator we started, if any."""
+) -> AsyncIterator[tuple[list[Link], EmbeddedStub | Px4Sitl | None]]:
+    """The mission's links, PX4 SITL's, or the bundled stub's at ``sitl_speed``; the
+    second is the simulator we started, if any."""
     named = mission.links()[0] is not None
     if named and opts.sitl != "stub":
-        yield _links(mission, opts.base_port), VehicleClock(1.0), None
+        yield _links(mission, opts.base_port), None
         return
     if px4 is not None:
         async with px4:
-            yield px4_links(mission), VehicleClock(1.0), px4
+            yield px4_links(mission), px4
         return
     links = _links(mission, opts.base_port)
     stub = EmbeddedStub(mission, opts.log_dir, _stub_options(mission, opts))
     async with stub:
-        yield links, VehicleClock(opts.sitl_speed), stub
+        yield links, stub
+
+
+def _expected(mission: Mission, opts: FlyOptions) -> Expected | None:
+    """The rate the vehicles' clocks must show (the flight checks it before arming):
+    ``--sitl-speed``'s, else the simulator's we start (1), else none (the mission's
+    links: whatever rate the vehicles agree on)."""
+    if opts.sitl_speed is not None:
+        return Expected(opts.sitl_speed, f"--sitl-speed {opts.sitl_speed:g}")
+    if mission.links()[0] is not None and opts.sitl != "stub":
+        return None
+    return Expected(1.0, "--sitl-speed 1 (the default)")
 
 
 def _stub_options(mission: Mission, opts: FlyOptions) -> StubOptions:
@@ -116,7 +130,7 @@ def _stub_options(mission: Mission, opts: FlyOptions) -> StubOptions:
     to them, or StubError saying why the stub cannot serve them."""
     key_file = opts.signing_key.path if opts.signing_key is not None else None
     options = StubOptions(
-        speed=opts.sitl_speed,
+        speed=opts.sitl_speed or 1.0,
         base_port=opts.base_port,
         extra_args=opts.stub_args,
         signing_key_file=key_file,
@@ -143,8 +157,6 @@ def _px4(mission: Mission, opts: FlyOptions) -> Px4Sitl | None:
         raise Px4Error("--sitl px4 starts PX4 SITL for a mission that names no links")
     if opts.base_port != SITL_BASE_PORT:
         raise Px4Error(f"PX4 SITL's ports are fixed: --base-port must be {SITL_BASE_PORT}")
-    if opts.sitl_speed != 1.0:
-        raise Px4Error("PX4 SITL runs in real time here: --sitl-speed must be 1 with --sitl px4")
     if opts.stub_args:
         raise Px4Error("--sitl-arg is the bundled stub's fault injection: not with --sitl px4")
     if opts.signing_key is not None:
@@ -152,7 +164,7 @@ def _px4(mission: Mission, opts: FlyOptions) -> Px4Sitl | None:
             "--sitl px4 does not install a signing key in PX4 SITL: fly it without one, or "
             "install the key in PX4 yourself and give the mission its links"
         )
-    return Px4Sitl(mission, opts.log_dir, find_bundle(opts.px4_bundle))
+    return Px4Sitl(mission, opts.log_dir, find_bundle(opts.px4_bundle), opts.sitl_speed or 1.0)
 
 
 async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutcome:
@@ -178,8 +190,11 @@ async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutc
     stub: EmbeddedStub | None = None
     async with running(viewers):
         with stop_on_signals(stop), _frozen_heap(), FlightLog(opts.log_dir, mission_path) as log:
-            async with _vehicles(mission, opts, px4) as (links, clock, sim):
+            async with _vehicles(mission, opts, px4) as (links, sim):
                 stub = sim if isinstance(sim, EmbeddedStub) else None
+                # the clock starts at the rate expected and moves to the one measured
+                expected = _expected(mission, opts)
+                clock = VehicleClock(expected.rate if expected is not None else 1.0)
                 home = (mission.home.lat, mission.home.lon, mission.home.alt)
                 swarm = Swarm(
                     ids,
@@ -194,7 +209,7 @@ async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutc
                 )
                 await swarm.open()
                 try:
-                    flight = Flight(mission, swarm, log, viewers, stop)
+                    flight = Flight(mission, swarm, log, viewers, stop, expected)
                     if sim is not None:
                         sim.watch(flight.simulator_died)
                     if opts.operator is not None:
@@ -239,8 +254,10 @@ async def check(mission: Mission, mission_path: Path, opts: FlyOptions) -> Check
     stub: EmbeddedStub | None = None
     stop = asyncio.Event()
     with stop_on_signals(stop), FlightLog(opts.log_dir, mission_path) as log:
-        async with _vehicles(mission, opts, px4) as (links, clock, sim):
+        async with _vehicles(mission, opts, px4) as (links, sim):
             stub = sim if isinstance(sim, EmbeddedStub) else None
+            expected = _expected(mission, opts)  # the check runs on the expected clock
+            clock = VehicleClock(expected.rate if expected is not None else 1.0)
             home = (mission.home.lat, mission.home.lon, mission.home.alt)
             swarm = Swarm(
                 mission.vehicle_ids(),

@@ -21,6 +21,7 @@ real vehicle never gets there: each genuine sample starts the count again.
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
@@ -29,6 +30,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.mavlink import px4_modes
+from swarm_ctl.mavlink.clock_rate import StampLog
 from swarm_ctl.mavlink.geo import MapProjection, origin_from_home, to_reference
 
 FloatArray = np.ndarray[Any, np.dtype[np.float64]]
@@ -127,6 +129,8 @@ class FleetState:
     _candidate: FloatArray = field(init=False, repr=False)  # (N, 3) the jump being confirmed
     _candidate_at: FloatArray = field(init=False, repr=False)
     _candidate_n: IntArray = field(init=False, repr=False)
+    #: (wall arrival, time_boot_ms) samples: how fast each vehicle's clock runs
+    stamps: StampLog = field(init=False)
     projection: MapProjection = field(init=False)  # PX4's, around the mission home
     _turn: FloatArray = field(init=False, repr=False)  # (N, 2) cos γ, sin γ
     _origin_key: list[tuple[float, ...] | None] = field(init=False, repr=False)
@@ -174,6 +178,7 @@ class FleetState:
         self._candidate = _nan(n, 3)
         self._candidate_at = np.full(n, -math.inf)
         self._candidate_n = np.zeros(n, np.int64)
+        self.stamps = StampLog(n)
 
     def bound_speed(self, max_speed: float) -> None:
         """Positions plausible up to ``SPEED_LIMIT_FACTOR`` × the mission's horizontal
@@ -222,7 +227,9 @@ class FleetState:
         self.local[i] = (msg.x, msg.y, msg.z)
         self.local_vel[i] = (msg.vx, msg.vy, msg.vz)
         self.local_heard[i] = now
-        self.boot_s[i] = msg.time_boot_ms / 1000.0
+        boot = msg.time_boot_ms / 1000.0
+        self.boot_s[i] = boot
+        self.stamps.add(i, time.monotonic(), boot)
 
     def _plausible(self, i: int, msg: Any, now: float) -> bool:
         """Take this sample? (See the module docstring.)"""
