@@ -29,6 +29,7 @@ from .geo import parse_home
 from .links import API_BASE_PORT, GCS_PORT, PX4_GCS_BIND_BASE_PORT, PX4_LAST_OWN_PORT_INSTANCE
 from .mission_file import MissionError, load
 from .server import Stub, StubConfig
+from .signing import read_key_file, wall_timestamp
 
 
 def _typed(parse: Callable[[str], Any]) -> Callable[[str], Any]:
@@ -179,6 +180,14 @@ def _parser() -> argparse.ArgumentParser:
         "tick, so at --speed S a 100 Hz stream runs at 100/S Hz of sim time "
         "unless the tick is shortened",
     )
+    parser.add_argument(
+        "--signing-key-file",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="start every vehicle with this MAVLink 2 signing key, as PX4 with a key file: "
+        "64 hex digits, 32 raw bytes or PX4's 40-byte key file, mode 600",
+    )
     parser.add_argument("--report", type=Path, default=None, help="write a JSON summary on exit")
     parser.add_argument(
         "--duration", type=float, default=None, help="stop after this many simulated seconds"
@@ -216,6 +225,13 @@ def config_from_args(args: argparse.Namespace) -> StubConfig:
         raise SystemExit(
             f"sitl-stub: --gcs-port must be a UDP port (1..65535), got {args.gcs_port}"
         )
+    key, stamp = None, 0
+    if args.signing_key_file is not None:
+        try:
+            key, stored = read_key_file(args.signing_key_file)
+        except ValueError as exc:
+            raise SystemExit(f"sitl-stub: --signing-key-file: {exc}") from exc
+        stamp = max(stored, wall_timestamp())
     try:
         rates = {telemetry.stream_id(name): hz for name, hz in _pairs(args.rate, "rate")}
         faults = FaultPlan(
@@ -245,6 +261,8 @@ def config_from_args(args: argparse.Namespace) -> StubConfig:
         params=dict(_pairs(args.param, "param")),
         faults=faults,
         tick=args.tick,
+        signing_key=key,
+        signing_timestamp=stamp,
     )
     try:
         faults.check(start.sysid for start in config.starts())
@@ -292,9 +310,10 @@ async def run(
             gc.collect()
             gc.freeze()
             gcs = "no GCS link" if config.gcs_port is None else f"GCS link to :{config.gcs_port}"
+            signed = ", signing" if config.signing_key is not None else ""
             _say(
                 f"sitl-stub: {stub.n} vehicles up, sending to {_wiring(config, stub.n)}, "
-                f"{gcs}, speed {config.speed:g}x"
+                f"{gcs}, speed {config.speed:g}x{signed}"
             )
             while not stop.is_set() and stub.running:
                 if duration is not None and stub.sim_time >= duration:

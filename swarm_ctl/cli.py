@@ -31,6 +31,7 @@ from swarm_ctl.mission import Mission, MissionError, load_mission
 
 if TYPE_CHECKING:
     from swarm_ctl.flight.fly import FlyOptions
+    from swarm_ctl.mavlink.signing import SigningKey
     from swarm_ctl.view.mqtt import BrokerUrl
     from swarm_ctl.view.serialize import Mode
     from swarm_ctl.view.viewer import Viewer
@@ -111,6 +112,30 @@ mqtt_ca_option = click.option(
 no_live_option = click.option(
     "--no-live", is_flag=True, help="Plain progress lines instead of a live table."
 )
+signing_key_option = click.option(
+    "--signing-key-file",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="MAVLink 2 signing key (64 hex digits, 32 raw bytes or PX4's key file; mode 600): "
+    "sign everything, hear only what is signed (default: the mission's "
+    "security.signing_key_file, if any).",
+)
+
+
+def _signing_key(option: str | None, mission_path: str, mission: Mission) -> SigningKey | None:
+    """The signing key ``--signing-key-file`` or the mission names, or None; a key file
+    that cannot be used ends the command with one line naming it (never the key)."""
+    from swarm_ctl.mavlink.signing import KeyFileError, read_key_file
+
+    path = option or mission.security.signing_key_file
+    if path is None:
+        return None
+    where = "--signing-key-file" if option else f"{mission_path}: security.signing_key_file"
+    try:
+        return read_key_file(path)
+    except KeyFileError as exc:
+        click.echo(f"{where}: {exc}", err=True)
+        sys.exit(EXIT_BAD_INPUT)
 
 
 def dashboard_options(f: Callable[..., Any]) -> Callable[..., Any]:
@@ -272,6 +297,7 @@ def _fly_options(
 @click.argument("mission", type=click.Path(dir_okay=False))
 @_log_option("check", "Check log (tlog, check.json, the stub's files)")
 @vehicle_options
+@signing_key_option
 def check(
     mission: str,
     log_dir: str | None,
@@ -280,6 +306,7 @@ def check(
     stub_args: tuple[str, ...],
     sitl: str | None,
     px4_bundle: str | None,
+    signing_key_file: str | None,
 ) -> None:
     """Check MISSION's vehicles before a flight, arming nothing: exit 0 when every one is
     ready, 3 with the reasons when not (1: the stub or PX4 did not start)."""
@@ -289,8 +316,11 @@ def check(
     from swarm_ctl.flight.signals import Stopped
 
     loaded = _load_or_exit(mission)
+    key = _signing_key(signing_key_file, mission, loaded)
     out = _log_dir(log_dir, "check", loaded)
-    opts = _fly_options(out, sitl_speed, base_port, stub_args, sitl, px4_bundle, live=False)
+    opts = _fly_options(
+        out, sitl_speed, base_port, stub_args, sitl, px4_bundle, live=False, signing_key=key
+    )
     try:
         outcome = asyncio.run(check_mission(loaded, Path(mission), opts))
     except (StubError, Px4Error, OSError, Stopped) as exc:
@@ -309,6 +339,7 @@ def check(
 @click.argument("mission", type=click.Path(dir_okay=False))
 @_log_option("fly", "Flight log")
 @vehicle_options
+@signing_key_option
 @no_live_option
 @dashboard_options
 @mqtt_options
@@ -320,6 +351,7 @@ def fly(
     stub_args: tuple[str, ...],
     sitl: str | None,
     px4_bundle: str | None,
+    signing_key_file: str | None,
     no_live: bool,
     dashboard_at: Listen | None,
     token_file: str | None,
@@ -343,6 +375,7 @@ def fly(
 
     loaded = _load_or_exit(mission)
     broker = _broker(mqtt_url or loaded.telemetry.mqtt, mqtt_ca)
+    key = _signing_key(signing_key_file, mission, loaded)
     _announce_compile()
     out = _log_dir(log_dir, "fly", loaded)
     operator, relay = OperatorChannel(), EventRelay()
@@ -359,6 +392,7 @@ def fly(
         + _publisher(broker, loaded, "fly", relay),
         operator=operator,
         relay=relay,
+        signing_key=key,
     )
     try:
         outcome = asyncio.run(fly_mission(loaded, Path(mission), opts))
@@ -393,6 +427,7 @@ def fly(
 @click.option(
     "--duration", type=click.FloatRange(min=0.0, min_open=True), default=None, help="Seconds."
 )
+@signing_key_option
 @no_live_option
 @dashboard_options
 @mqtt_options
@@ -403,6 +438,7 @@ def watch(
     allow_commands: bool,
     log_dir: str | None,
     duration: float | None,
+    signing_key_file: str | None,
     no_live: bool,
     dashboard_at: Listen | None,
     token_file: str | None,
@@ -420,6 +456,7 @@ def watch(
 
     loaded = _load_or_exit(mission)
     broker = _broker(mqtt_url or loaded.telemetry.mqtt, mqtt_ca)
+    key = _signing_key(signing_key_file, mission, loaded)
     try:
         vehicle_links = watch_links(loaded, links)
     except LinkError as exc:
@@ -441,6 +478,7 @@ def watch(
         log_dir=Path(log_dir) if log_dir else None,
         mission_path=Path(mission),
         operator=operator,
+        signing_key=key,
     )
     try:
         outcome = asyncio.run(watch_mission(loaded, vehicle_links, opts))
