@@ -142,6 +142,7 @@ def judge(
     findings = [
         *_collisions(stub_report, ids),
         *_separation(result),
+        *_fell(result),
         *_simulator(result),
         *_end_states(result),
         *_cut_short(result, Phase.ABORT),
@@ -181,6 +182,20 @@ def _separation(result: FlightResult) -> list[Finding]:
             f"t={b['t']:.1f} s, inside the safety radius {b['limit']:g} m (telemetry)",
         )
         for b in result.separation_breaches
+    ]
+
+
+def _fell(result: FlightResult) -> list[Finding]:
+    """Vehicles the supervisor saw disarmed while the swarm flew (it watches only from
+    the climb to the end of the hold, when every vehicle it keeps is in the air): a
+    multicopter disarmed in the air falls, whoever sent the DISARM (a forged one too)."""
+    return [
+        Finding(
+            Exit.COLLISION,
+            f"vehicle {d.vehicle_id} was disarmed in flight at t={d.t:.1f} s: it fell",
+        )
+        for d in result.drops
+        if d.reason == "disarmed"
     ]
 
 

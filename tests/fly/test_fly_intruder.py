@@ -271,6 +271,9 @@ def test_unsigned_the_forged_disarm_is_obeyed_and_reported(
     drops = [e for e in evs if e["kind"] == "drop"]
     assert [d["vehicle"] for d in drops] == [1]
     assert drops[0]["t"] >= acks[0]["t"] - 1.0
+    # and the flight does not pass for a success: a vehicle disarmed in the air fell
+    assert outcome.verdict.code is Exit.COLLISION
+    assert "vehicle 1 was disarmed in flight" in outcome.verdict.reasons()
 
 
 def test_unsigned_forged_telemetry_is_a_second_source_never_folded_in(

@@ -323,7 +323,7 @@ def test_cli_arguments_build_the_config(tmp_path: Path) -> None:
 def test_a_fault_for_a_vehicle_that_does_not_exist_is_one_line(flag: str) -> None:
     from sitl_stub.cli import _parser, config_from_args
 
-    with pytest.raises(
-        SystemExit, match=f"sitl-stub: {flag.split('=')[0]}: no vehicle has system id 4"
-    ):
+    with pytest.raises(SystemExit) as refused:
         config_from_args(_parser().parse_args(["--vehicles", "3", flag]))
+    line = f"sitl-stub: {flag}: no vehicle has system id 4 (the stub's are 1..3)"
+    assert str(refused.value) == line
