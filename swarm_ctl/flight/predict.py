@@ -71,3 +71,18 @@ class Predictor:
         rows = np.arange(v.shape[0])
         nxt = sent[np.minimum(whole, self._count - 1), rows]
         return (cum[whole, rows] + part[:, None] * nxt) * self.dt
+
+
+#: How long PX4 keeps flying its last setpoint after the offboard stream stops before it
+#: fails over (COM_OF_LOSS_T's default, s); the stub does the same.
+OFFBOARD_LOSS_TIME = 1.0
+
+
+def stop_point(pos: FloatArray, vel: FloatArray, decel: float) -> FloatArray:
+    """Where a vehicle we no longer hear from ends up: it flies on at its last velocity
+    until its offboard-loss failsafe (:data:`OFFBOARD_LOSS_TIME`), then brakes at
+    ``decel`` to a hover (PX4's hold or loiter), v·T + v·‖v‖/(2a) beyond its last report.
+    The law keeps it there as an obstacle, not where it was last heard."""
+    v = np.nan_to_num(vel)
+    speed = np.hypot(v[:, 0], v[:, 1])[:, None]
+    return pos + v * (OFFBOARD_LOSS_TIME + speed / (2.0 * decel))

@@ -20,6 +20,7 @@ from swarm_ctl.clock import Ticker
 from swarm_ctl.flight import actions, bringup, check, outcome, timebase
 from swarm_ctl.flight.journal import FlightLogLike, FlightResult, Journal, Phase
 from swarm_ctl.flight.operator import OPERATOR_ACTIONS
+from swarm_ctl.flight.predict import stop_point
 from swarm_ctl.flight.signals import Stopped, unless_stopped
 from swarm_ctl.flight.tick import FormationTick, TickResult, altitude_rate, climbed, position_hold
 from swarm_ctl.mavlink.fleet import BoolArray, FloatArray
@@ -396,6 +397,11 @@ class Flight:
     def _formation_tick(self, t: float, pos: FloatArray, alt: FloatArray, dt: float) -> None:
         vz = self._altitude_rate(alt)
         vel, delay = self.fleet.vel, self._delay(t)
+        silent = ~self.fleet.link_ok(t, self.settings.link_timeout) & ~self.active
+        if silent.any():  # lost: an obstacle where it will have stopped, not a ghost
+            pos, vel = pos.copy(), vel.copy()
+            pos[silent] = stop_point(pos[silent], vel[silent], self.params.max_accel)
+            vel[silent] = 0.0
         tick = self.tick.step(
             t, pos, alt, self.v_cmd, vz, self.vz_cmd, self.active, vel, delay=delay
         )
