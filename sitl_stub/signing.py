@@ -27,6 +27,10 @@ NEW_STREAM_WINDOW = 6_000_000  # 60 s in 10 µs units
 SIGNATURE_LEN = mavlink2.MAVLINK_SIGNATURE_BLOCK_LEN  # link id, 6-byte timestamp, 6-byte hash
 MIN_FRAME_LEN = 12  # MAVLink 2 header (10) and CRC (2)
 _TS = struct.Struct("<Q")
+#: The signature's timestamp field is 48 bits; SETUP_SIGNING's initial_timestamp is 64, so
+#: the clock is written as its low six bytes (the C library's memcpy of them), never packed
+#: past what a uint64 holds.
+TIMESTAMP_MASK = (1 << 48) - 1
 
 
 class Signing:
@@ -51,7 +55,7 @@ class Signing:
     def sign(self, unsigned_part: bytes, now: float) -> bytes:
         """The 13 signature bytes (link id, timestamp, signature) for a frame whose
         incompat flag already says "signed"."""
-        tail = bytes((self.link_id,)) + _TS.pack(self.timestamp(now))[:6]
+        tail = bytes((self.link_id,)) + _TS.pack(self.timestamp(now) & TIMESTAMP_MASK)[:6]
         digest = hashlib.sha256(self.key + unsigned_part + tail).digest()[:6]
         return tail + digest
 

@@ -249,12 +249,20 @@ class Encoder:
     # generic field-by-name builders above).
     def _fast_local_position(self, i: int, snap: Snapshot) -> bytes:
         pos, vel = snap.pos[i], snap.vel[i]
-        return self._local_position_struct.pack(
-            self._time_boot_ms(snap), pos[0], pos[1], pos[2], vel[0], vel[1], vel[2]
+        return wire.pack(
+            self._local_position_struct,
+            self._time_boot_ms(snap),
+            pos[0],
+            pos[1],
+            pos[2],
+            vel[0],
+            vel[1],
+            vel[2],
         )
 
     def _fast_attitude(self, i: int, snap: Snapshot) -> bytes:
-        return self._attitude_struct.pack(
+        return wire.pack(
+            self._attitude_struct,
             self._time_boot_ms(snap),
             snap.roll[i],
             snap.pitch[i],
@@ -266,7 +274,8 @@ class Encoder:
 
     def _fast_global_position(self, i: int, snap: Snapshot) -> bytes:
         fields = self._global_position(i, snap)
-        return self._global_position_struct.pack(
+        return wire.pack(
+            self._global_position_struct,
             fields["time_boot_ms"], fields["lat"], fields["lon"], fields["alt"],
             fields["relative_alt"], fields["vx"], fields["vy"], fields["vz"], fields["hdg"],
         )  # fmt: skip

@@ -9,6 +9,7 @@ implementation in ``binascii.crc_hqx`` on bit-reversed bytes (~0.4 µs per frame
 from __future__ import annotations
 
 import binascii
+import math
 import struct
 from collections.abc import Iterator
 from typing import Any
@@ -138,6 +139,59 @@ def frame(
     return out
 
 
+FLOAT32_MAX = struct.unpack("<f", b"\xff\xff\x7f\x7f")[0]
+_INT_LIMITS = {
+    code: (-(1 << (8 * size - 1)), (1 << (8 * size - 1)) - 1)
+    if code.islower()
+    else (0, (1 << (8 * size)) - 1)
+    for code, size in (
+        ("b", 1),
+        ("B", 1),
+        ("h", 2),
+        ("H", 2),
+        ("i", 4),
+        ("I", 4),
+        ("q", 8),
+        ("Q", 8),
+    )
+}
+
+
+def _codes(fmt: str) -> list[str]:
+    """One struct code per packed value (``50s`` is one value, ``4f`` four)."""
+    out: list[str] = []
+    count = ""
+    for ch in fmt.lstrip("<>=!@"):
+        if ch.isdigit():
+            count += ch
+            continue
+        out += [ch] if ch == "s" else [ch] * int(count or 1)
+        count = ""
+    return out
+
+
+def _saturated(code: str, value: Any) -> Any:
+    """``value`` as C stores it in a field of struct ``code``: a float past float32's
+    range is ±inf (the ``(float)`` cast), an integer past the field's range its limit."""
+    if code == "f" and isinstance(value, float) and math.isfinite(value):
+        return value if abs(value) <= FLOAT32_MAX else math.copysign(math.inf, value)
+    limits = _INT_LIMITS.get(code)
+    if limits is not None and isinstance(value, int):
+        return min(max(value, limits[0]), limits[1])
+    return value
+
+
+def pack(layout: struct.Struct, *values: Any) -> bytes:
+    """``layout.pack(*values)``, with values past a field's range saturated as PX4's C
+    casts them instead of raised (a guidance or a speed computed from an absurd parameter
+    must not take the stub's tick down; it goes out as ±inf or the field's limit)."""
+    try:
+        return layout.pack(*values)
+    except (OverflowError, struct.error):
+        codes = _codes(layout.format)
+        return layout.pack(*[_saturated(c, v) for c, v in zip(codes, values, strict=True)])
+
+
 def encode(
     seq: int,
     sysid: int,
@@ -153,7 +207,7 @@ def encode(
         sysid,
         compid,
         ms,
-        ms.struct.pack(*ms.values(fields)),
+        pack(ms.struct, *ms.values(fields)),
         signing,
         now,
     )

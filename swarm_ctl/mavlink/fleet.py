@@ -56,6 +56,16 @@ def _geodetic(msg: Any) -> tuple[float, float, float]:
     return msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0
 
 
+def _measured(*values: float) -> tuple[float, ...]:
+    """A sample's components, ±inf made NaN: not a measurement, as NaN already says."""
+    return tuple(v if math.isfinite(v) else math.nan for v in values)
+
+
+def _geodetic_ok(lat: float, lon: float, alt: float) -> bool:
+    """A position on the Earth: finite, latitude within ±90°, longitude within ±180°."""
+    return abs(lat) <= 90.0 and abs(lon) <= 180.0 and math.isfinite(alt)
+
+
 @dataclass
 class FleetState:
     """Struct-of-arrays telemetry for ``n`` vehicles, mission frame (x east, y north)."""
@@ -161,8 +171,9 @@ class FleetState:
         self.system_status[i] = msg.system_status
 
     def _local_position(self, i: int, msg: Any, now: float) -> None:
-        self.local[i] = (msg.x, msg.y, msg.z)
-        self.local_vel[i] = (msg.vx, msg.vy, msg.vz)
+        # PX4 sends NaN for what it does not know; ±inf is no measurement either
+        self.local[i] = _measured(msg.x, msg.y, msg.z)
+        self.local_vel[i] = _measured(msg.vx, msg.vy, msg.vz)
         self.local_heard[i] = now
         self.boot_s[i] = msg.time_boot_ms / 1000.0
 
@@ -188,8 +199,8 @@ class FleetState:
     ) -> None:
         """Vehicle ``i``'s EKF origin is lat/lon/alt: its frame's place in the mission."""
         self._origin_key[i] = key
-        if not (math.isfinite(lat) and math.isfinite(lon)):
-            self._forget_origin(i)
+        if not _geodetic_ok(lat, lon, alt):
+            self._forget_origin(i)  # NaN (local position invalid) or garbage: no origin
             return
         north, east = self.projection.project(lat, lon)
         self.origin_en[i] = (east, north)
@@ -204,6 +215,7 @@ class FleetState:
     def _forget_origin(self, i: int) -> None:
         """Vehicle ``i`` is not located until a usable origin arrives."""
         self.origin_en[i] = math.nan
+        self.origin_up[i] = math.nan
         self.frames[:, :, i] = math.nan
         self.convergence[i] = 0.0
         self._turn[i] = (1.0, 0.0)
@@ -226,8 +238,9 @@ class FleetState:
         self._remaining(i, msg.battery_remaining)
 
     def _remaining(self, i: int, percent: int) -> None:
-        """Battery remaining from SYS_STATUS or BATTERY_STATUS (−1: not known)."""
-        if percent >= 0:
+        """Battery remaining from SYS_STATUS or BATTERY_STATUS, in percent: 0..100, −1
+        when the autopilot does not estimate it (anything else is not a reading)."""
+        if 0 <= percent <= 100:
             self.battery[i] = percent / 100.0
 
     def _statustext(self, i: int, msg: Any, now: float) -> None:
@@ -275,7 +288,7 @@ class FleetState:
     @property
     def located(self) -> BoolArray:
         """Vehicles whose position in the mission frame is known."""
-        return np.isfinite(self.origin_en[:, 0]) & np.isfinite(self.local[:, 0])
+        return np.isfinite(self.origin_en[:, 0]) & np.isfinite(self.local).all(axis=1)
 
     def mode(self, i: int) -> str:
         """PX4 mode name of vehicle ``i``."""
