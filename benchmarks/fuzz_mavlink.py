@@ -1,11 +1,12 @@
 """Fuzz the controller's and the stub's MAVLink receive paths (run on demand).
 
 For each target (``tests/fuzz/targets.py``: the controller's links → FleetState and
-mailboxes, the stub's receiver → commander, commands, parameters, setpoints, its whole
+mailboxes; the stub's receiver → commander, commands, parameters, setpoints, its whole
 step run every ``--stub-tick`` datagrams, 0.05 s of vehicle time each) this feeds
 ``--datagrams`` datagrams from one seeded generator (``tests/fuzz/frames.py``: random
 bytes, valid MAVLink 1/2 frames of every common message with extreme fields, mutated
-frames, bundles, real telemetry and command traffic from random system ids) and checks the target's invariants after each one.
+frames, bundles, real telemetry and command traffic from random system ids) and checks
+the target's invariants after each one.
 Prints, per target, the datagrams and frames fed, throughput, distinct states reached
 and every distinct failure (an escaped exception or a broken invariant), each shrunk to
 the shortest tail of datagrams that still breaks a fresh target (replayed with a tick
