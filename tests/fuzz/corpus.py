@@ -84,7 +84,7 @@ def load(directory: Path = CORPUS) -> list[Case]:
 
 def format_case(case: Case) -> str:
     lines = [f"# case: {case.name} target={case.target}"]
-    lines += [f"# {c}" for c in case.comments]
+    lines += [f"# {c.encode('ascii', 'backslashreplace').decode()}" for c in case.comments]
     lines += [d.hex() if d else "-" for d in case.datagrams]
     return "\n".join(lines) + "\n\n"
 

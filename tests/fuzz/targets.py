@@ -279,6 +279,7 @@ class StubTarget:
         self.acks: set[tuple[int, int]] = set()
         self.datagrams = 0
         self.frames_in = 0  # frames that reached a vehicle's receiver
+        self.recorded: list[bytes] | None = None  # a list: vehicle 0's datagrams go there too
         for vehicle in self.stub.vehicles:
             vehicle.handle = self._counted(vehicle.handle)  # type: ignore[method-assign]
 
@@ -307,6 +308,8 @@ class StubTarget:
         self._read_output()
 
     def _read_output(self) -> None:
+        if self.recorded is not None:
+            self.recorded += self.captures[0].sent
         for capture in self.captures:
             for datagram in capture.sent:
                 self.reader.buf = bytearray()
