@@ -190,14 +190,16 @@ def _summary(start: ControllerSample, rows: list[Row]) -> None:
         slope = _slope([float(getattr(s, name)) for s in later])
         print(f"controller {name + (' ' + unit if unit else ''):<11} {a:>10.1f} {b:>10.1f} "
               f"{b - a:>+10.1f} {slope:>+12.3f}")  # fmt: skip
-    stubs = [r for r in rows if r.stub_first and r.stub_last]
+    stubs = [(r.stub_first, r.stub_last) for r in rows if r.stub_first and r.stub_last]
     if stubs:
-        growth = [r.stub_last.rss - r.stub_first.rss for r in stubs]  # type: ignore[union-attr]
-        fds = [r.stub_last.fds - r.stub_first.fds for r in stubs]  # type: ignore[union-attr]
-        last_rss = [r.stub_last.rss for r in stubs]  # type: ignore[union-attr]
-        print(f"stub RSS within a mission: median {np.median(growth):+.1f} MB, "
-              f"max {max(growth):+.1f} MB; at the end of each: {min(last_rss):.1f}.."
-              f"{max(last_rss):.1f} MB; fds within a mission: {min(fds):+d}..{max(fds):+d}")  # fmt: skip
+        growth = [b.rss - a.rss for a, b in stubs]
+        fds = [b.fds - a.fds for a, b in stubs]
+        ends = [b.rss for _, b in stubs]
+        print(
+            f"stub RSS within a mission: median {np.median(growth):+.1f} MB, max "
+            f"{max(growth):+.1f} MB; at each mission's end {min(ends):.1f}..{max(ends):.1f} MB; "
+            f"fds within a mission {min(fds):+d}..{max(fds):+d}"
+        )
 
 
 async def soak(paths: list[Path], hours: float, speed: float, sample: float) -> int:
