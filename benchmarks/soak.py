@@ -171,41 +171,56 @@ def _print_row(row: Row, total: float) -> None:
         print(f"    {row.reason[:300]}", flush=True)
 
 
-def _slope(values: list[float]) -> float:
+def _slope(values: np.ndarray) -> float:
+    """Least-squares change per mission."""
     if len(values) < 2:
         return 0.0
-    return float(np.polyfit(np.arange(len(values)), np.array(values), 1)[0])
+    return float(np.polyfit(np.arange(len(values)), values, 1)[0])
 
 
-def _summary(start: ControllerSample, rows: list[Row]) -> None:
-    warm = rows[0].ctl
-    end = rows[-1].ctl
+#: the figures kept per mission, in one numpy table (so that keeping them adds no object
+#: the garbage collector tracks, and the controller's object count measures only itself)
+COLUMNS = ("ok", "rss", "fds", "threads", "tasks", "objects", "stub_rss0", "stub_rss1")
+COLUMNS += ("stub_fds0", "stub_fds1")
+
+
+def _record(table: np.ndarray, k: int, row: Row) -> np.ndarray:
+    if k >= len(table):
+        table = np.resize(table, (2 * len(table), len(COLUMNS)))
+    c, first, last = row.ctl, row.stub_first, row.stub_last
+    stub = (first.rss, last.rss, first.fds, last.fds) if first and last else (np.nan,) * 4
+    table[k] = (row.ok, c.rss, c.fds, c.threads, c.tasks, c.objects, *stub)
+    return table
+
+
+def _summary(start: ControllerSample, table: np.ndarray) -> None:
+    col = {name: table[:, i] for i, name in enumerate(COLUMNS)}
     print()
     print(f"controller before mission 1: {start.rss:.1f} MB, {start.fds} fds, "
           f"{start.threads} threads, {start.tasks} tasks, {start.objects} objects")  # fmt: skip
     print(f"{'figure':<22} {'after 1':>10} {'end':>10} {'change':>10} {'per mission':>12}")
-    later = [r.ctl for r in rows]
     for name, unit in (("rss", "MB"), ("fds", ""), ("threads", ""), ("tasks", ""), ("objects", "")):
-        a, b = getattr(warm, name), getattr(end, name)
-        slope = _slope([float(getattr(s, name)) for s in later])
+        values = col[name]
+        a, b = values[0], values[-1]
         print(f"controller {name + (' ' + unit if unit else ''):<11} {a:>10.1f} {b:>10.1f} "
-              f"{b - a:>+10.1f} {slope:>+12.3f}")  # fmt: skip
-    stubs = [(r.stub_first, r.stub_last) for r in rows if r.stub_first and r.stub_last]
-    if stubs:
-        growth = [b.rss - a.rss for a, b in stubs]
-        fds = [b.fds - a.fds for a, b in stubs]
-        ends = [b.rss for _, b in stubs]
+              f"{b - a:>+10.1f} {_slope(values):>+12.3f}")  # fmt: skip
+    seen = np.isfinite(col["stub_rss0"])
+    if seen.any():
+        growth = (col["stub_rss1"] - col["stub_rss0"])[seen]
+        fds = (col["stub_fds1"] - col["stub_fds0"])[seen]
+        ends = col["stub_rss1"][seen]
         print(
             f"stub RSS within a mission: median {np.median(growth):+.1f} MB, max "
-            f"{max(growth):+.1f} MB; at each mission's end {min(ends):.1f}..{max(ends):.1f} MB; "
-            f"fds within a mission {min(fds):+d}..{max(fds):+d}"
+            f"{growth.max():+.1f} MB; at each mission's end {ends.min():.1f}..{ends.max():.1f} MB "
+            f"(slope {_slope(ends):+.3f} MB per mission); fds within a mission "
+            f"{fds.min():+.0f}..{fds.max():+.0f}"
         )
 
 
 async def soak(paths: list[Path], hours: float, speed: float, sample: float) -> int:
     me = psutil.Process()
     start = ControllerSample.now(me)
-    rows: list[Row] = []
+    table = np.zeros((64, len(COLUMNS)))
     total = 0.0
     print(f"soak: {', '.join(p.name for p in paths)} at {speed:g}x until {hours:g} h of "
           f"vehicle time")  # fmt: skip
@@ -214,21 +229,23 @@ async def soak(paths: list[Path], hours: float, speed: float, sample: float) -> 
         f"{'ctl MB':>7} {'fds':>4} {'thr':>3} {'tsk':>3} {'objects':>8} "
         f"{'stub MB':>7} {'→ MB':>7} {'fds':>4} {'→':>4}"
     )
+    k = 0
     with tempfile.TemporaryDirectory(prefix="soak-") as tmp:
         print(f"flight logs of missions that are not ok: {tmp} (removed at the end)")
-        k = 0
         while total < hours * 3600.0:
             path = paths[k % len(paths)]
             row = await _one(path, k + 1, speed, Path(tmp), sample)
             total += row.vehicle_s
-            rows.append(row)
+            table = _record(table, k, row)
             _print_row(row, total)
             k += 1
-            if "signal" in row.reason:  # Ctrl-C / SIGTERM: fly() landed the swarm; stop
+            stopped = "signal" in row.reason  # Ctrl-C / SIGTERM: fly() landed the swarm
+            del row
+            if stopped:
                 break
-    _summary(start, rows)
-    failed = sum(not r.ok for r in rows)
-    print(f"{len(rows)} missions, {total / 3600:.2f} h of vehicle time, {failed} not ok")
+    _summary(start, table[:k])
+    failed = int(k - table[:k, 0].sum())
+    print(f"{k} missions, {total / 3600:.2f} h of vehicle time, {failed} not ok")
     return 0
 
 

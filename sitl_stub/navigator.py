@@ -112,13 +112,17 @@ class Navigator:
         return max(self.hold_target[2], home[2] - self.params["RTL_DESCEND_ALT"])
 
     def _land_speed(self, kin: Kin) -> float:
-        """MPC_Z_VEL_MAX_DN high up, MPC_LAND_SPEED below MPC_LAND_ALT2, linear between."""
+        """MPC_LAND_SPEED below MPC_LAND_ALT2, MPC_Z_VEL_MAX_DN from twice that up, linear
+        between; clamped at both ends as PX4's ``math::interpolate`` is, so a zero or
+        negative MPC_LAND_ALT2 (an empty span) never divides."""
         altitude = -kin.z
         slow, fast = self.params["MPC_LAND_SPEED"], self.params["MPC_Z_VEL_MAX_DN"]
         slow_below = self.params["MPC_LAND_ALT2"]
         if altitude <= slow_below:
             return slow
-        return min(fast, slow + (fast - slow) * (altitude - slow_below) / slow_below)
+        if altitude >= 2.0 * slow_below:
+            return fast
+        return slow + (fast - slow) * (altitude - slow_below) / slow_below
 
     def _land_here(self, kin: Kin, xy: tuple[float, float] | None = None) -> Guidance:
         x, y = (self.hold_target[0], self.hold_target[1]) if xy is None else xy

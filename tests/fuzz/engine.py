@@ -103,9 +103,12 @@ def run(
     *,
     tick_every: int = 1,
     keep: int = 300,
+    fresh_every: int = 2000,
     log_dir: Path | None = None,
 ) -> Stats:
-    """Fuzz ``target`` with ``datagrams`` datagrams from ``seed``."""
+    """Fuzz ``target`` with ``datagrams`` datagrams from ``seed``, on a fresh target
+    every ``fresh_every`` of them (a stub vehicle that took a signing key the generator
+    lost track of drops everything unsigned from then on: realistic, but a dead end)."""
     rng = random.Random(seed)
     gen = generator(target)
     stats = Stats(target)
@@ -125,6 +128,10 @@ def run(
         frames_before = 0
         start = time.perf_counter()
         for _ in range(datagrams):
+            if len(history) >= fresh_every:
+                frames_before += t.frames_in
+                t.close()
+                t, history = fresh(), []
             k = len(history)
             if isinstance(gen, GcsTraffic):
                 gen.aim((k % StubTarget.N + 1,))

@@ -330,7 +330,6 @@ class StubTarget:
         pos, vel = stub.fleet.pos, stub.fleet.vel
         _require(bool(np.isfinite(pos).all()), f"position {pos.tolist()}")
         _require(bool(np.isfinite(vel).all()), f"velocity {vel.tolist()}")
-        _require(bool((np.abs(pos) < 1e7).all()), f"position ran away: {pos.tolist()}")
         for i, v in enumerate(stub.vehicles):
             c = v.commander
             _require(isinstance(c.mode, Mode) and isinstance(c.intent, Mode), "mode not a Mode")

@@ -248,6 +248,26 @@ def test_stub_saturates_a_speed_past_int16() -> None:
     assert vx and max(vx) == 32767
 
 
+@pytest.mark.parametrize("alt2", [0.0, -5.0])
+def test_stub_lands_with_an_empty_landing_span(alt2: float) -> None:
+    """MPC_LAND_ALT2 of 0 or below (the slow-down span empty): LAND is accepted and the
+    vehicle descends at MPC_Z_VEL_MAX_DN, as PX4's interpolate gives above the span."""
+    target = StubTarget()
+    heartbeat = mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)
+    name = b"MPC_LAND_ALT2"
+    _gcs(target, mavlink2.MAVLink_param_set_message(1, 1, name, alt2, 9))
+    _gcs(target, mavlink2.MAVLink_command_long_message(1, 1, 400, 0, 1, 21196, 0, 0, 0, 0, 0))
+    _gcs(target, mavlink2.MAVLink_command_long_message(1, 1, 22, 0, 0, 0, 0, 0, 0, 0, 600.0))
+    for _ in range(60):
+        _gcs(target, heartbeat)
+    target.recorded = []
+    _gcs(target, mavlink2.MAVLink_command_long_message(1, 1, 21, 0, 0, 0, 0, 0, 0, 0, 0), 20)
+    (ack,) = [m for m in _sent(target, "COMMAND_ACK") if m.command == 21]
+    assert ack.result == mavlink2.MAV_RESULT_ACCEPTED
+    assert target.stub.vehicles[0].mode.name == "LAND"
+    assert target.stub.fleet.vel[0, 2] == pytest.approx(1.5, abs=0.3)  # MPC_Z_VEL_MAX_DN
+
+
 def test_corpus_files_parse_back(tmp_path: Path) -> None:
     """A written case reads back as it was (empty datagrams included)."""
     case = corpus.Case("x", "stub", [b"", b"\xfd\x00", bytes(range(256))], ["a note ±"])
