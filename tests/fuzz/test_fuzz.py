@@ -204,25 +204,32 @@ def test_stub_signs_with_48_bits_after_a_64_bit_initial_timestamp() -> None:
     assert hashlib.sha256(key + frame[:-6]).digest()[:6] == frame[-6:]
 
 
+def _setpoint(frame: int, mask: int, v: tuple[float, float, float], yaw: float = 0.0) -> object:
+    return mavlink2.MAVLink_set_position_target_local_ned_message(
+        0, 1, 1, frame, mask, 0, 0, 0, *v, 0, 0, 0, yaw, 0
+    )
+
+
 def test_stub_sends_a_guidance_past_float32_as_infinity() -> None:
-    """An absurd descent limit (PARAM_SET -FLT_MAX) makes the landing guidance's vz
-    overflow float32 above twice MPC_LAND_ALT2: POSITION_TARGET_LOCAL_NED goes out with
-    vz -inf, and the stub ticks on."""
+    """A BODY_NED velocity (FLT_MAX, -FLT_MAX) at a 45° heading is √2·FLT_MAX north once
+    rotated, a double past float32: POSITION_TARGET_LOCAL_NED carries it as +inf (C's
+    ``(float)`` cast), and the stub ticks on."""
     target = StubTarget()
-    heartbeat = mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)
-    _gcs(target, heartbeat)
+    turn = _setpoint(mavlink2.MAV_FRAME_LOCAL_NED, 0x9C7 & ~0x400, (0.0, 0.0, -1.0), 0.785)
+    _gcs(target, mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+    for _ in range(3):
+        _gcs(target, turn)
+    _gcs(target, mavlink2.MAVLink_command_long_message(1, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0))
     _gcs(target, mavlink2.MAVLink_command_long_message(1, 1, 400, 0, 1, 21196, 0, 0, 0, 0, 0))
-    _gcs(target, mavlink2.MAVLink_command_long_message(1, 1, 22, 0, 0, 0, 0, 0, 0, 0, 600.0))
-    for _ in range(300):  # 15 s at 1.5 m/s: above twice MPC_LAND_ALT2
-        _gcs(target, heartbeat)
-    assert -target.stub.fleet.pos[0, 2] > 10.0
-    for name, value in (("MPC_Z_VEL_MAX_DN", -FLOAT32_MAX), ("MPC_ACC_DOWN_MAX", FLOAT32_MAX)):
-        _gcs(target, mavlink2.MAVLink_param_set_message(1, 1, name.encode(), value, 9))
+    for _ in range(40):
+        _gcs(target, turn)
+    assert target.stub.snapshot.yaw[0] > 0.7
     target.recorded = []
-    _gcs(target, mavlink2.MAVLink_command_long_message(1, 1, 21, 0, 0, 0, 0, 0, 0, 0, 0), 5)
+    body = (FLOAT32_MAX, -FLOAT32_MAX, 0.0)
+    for _ in range(3):
+        _gcs(target, _setpoint(mavlink2.MAV_FRAME_BODY_NED, 0x9C7, body))
     seen = _sent(target, "POSITION_TARGET_LOCAL_NED")
-    assert target.stub.vehicles[0].mode.name == "LAND"
-    assert seen and any(m.vz == -math.inf for m in seen)
+    assert seen and all(m.vx == math.inf for m in seen)
 
 
 def test_stub_saturates_a_speed_past_int16() -> None:
