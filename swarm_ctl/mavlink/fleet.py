@@ -287,7 +287,8 @@ class FleetState:
 
     @property
     def located(self) -> BoolArray:
-        """Vehicles whose position in the mission frame is known."""
+        """Vehicles whose position in the mission frame is known: origin known and the
+        latest local x, y and z all finite (one NaN axis, and the position is NaN)."""
         return np.isfinite(self.origin_en[:, 0]) & np.isfinite(self.local).all(axis=1)
 
     def mode(self, i: int) -> str:
