@@ -41,6 +41,10 @@ KEY_LEN = 32
 PX4_KEY_FILE_LEN = 40  # PX4's mavlink-signing-key.bin: the key, then a uint64 timestamp
 SIGNING_EPOCH = 1_420_070_400  # 2015-01-01 00:00 UTC in Unix seconds
 _TS = struct.Struct("<Q")
+#: The signature's timestamp field is 48 bits; SETUP_SIGNING's initial_timestamp is 64, so
+#: the clock is written as its low six bytes (the C library's memcpy of them), never packed
+#: past what a uint64 holds.
+TIMESTAMP_MASK = (1 << 48) - 1
 
 
 def read_key_file(path: str | Path) -> tuple[bytes, int]:
@@ -108,7 +112,7 @@ class Signing:
     def sign(self, unsigned_part: bytes, now: float) -> bytes:
         """The 13 signature bytes (link id, timestamp, signature) for a frame whose
         incompat flag already says "signed"."""
-        tail = bytes((self.link_id,)) + _TS.pack(self.timestamp(now))[:6]
+        tail = bytes((self.link_id,)) + _TS.pack(self.timestamp(now) & TIMESTAMP_MASK)[:6]
         digest = hashlib.sha256(self.key + unsigned_part + tail).digest()[:6]
         return tail + digest
 

@@ -84,6 +84,16 @@ def _geodetic(msg: Any) -> tuple[float, float, float]:
     return msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0
 
 
+def _measured(*values: float) -> tuple[float, ...]:
+    """A sample's components, ±inf made NaN: not a measurement, as NaN already says."""
+    return tuple(v if math.isfinite(v) else math.nan for v in values)
+
+
+def _geodetic_ok(lat: float, lon: float, alt: float) -> bool:
+    """A position on the Earth: finite, latitude within ±90°, longitude within ±180°."""
+    return abs(lat) <= 90.0 and abs(lon) <= 180.0 and math.isfinite(alt)
+
+
 @dataclass
 class FleetState:
     """Struct-of-arrays telemetry for ``n`` vehicles, mission frame (x east, y north)."""
@@ -224,8 +234,9 @@ class FleetState:
     def _local_position(self, i: int, msg: Any, now: float) -> None:
         if not self._plausible(i, msg, now):
             return
-        self.local[i] = (msg.x, msg.y, msg.z)
-        self.local_vel[i] = (msg.vx, msg.vy, msg.vz)
+        # PX4 sends NaN for what it does not know; ±inf is no measurement either
+        self.local[i] = _measured(msg.x, msg.y, msg.z)
+        self.local_vel[i] = _measured(msg.vx, msg.vy, msg.vz)
         self.local_heard[i] = now
         boot = msg.time_boot_ms / 1000.0
         self.boot_s[i] = boot
@@ -288,8 +299,8 @@ class FleetState:
     ) -> None:
         """Vehicle ``i``'s EKF origin is lat/lon/alt: its frame's place in the mission."""
         self._origin_key[i] = key
-        if not (math.isfinite(lat) and math.isfinite(lon)):
-            self._forget_origin(i)
+        if not _geodetic_ok(lat, lon, alt):
+            self._forget_origin(i)  # NaN (local position invalid) or garbage: no origin
             return
         north, east = self.projection.project(lat, lon)
         self.origin_en[i] = (east, north)
@@ -304,6 +315,7 @@ class FleetState:
     def _forget_origin(self, i: int) -> None:
         """Vehicle ``i`` is not located until a usable origin arrives."""
         self.origin_en[i] = math.nan
+        self.origin_up[i] = math.nan
         self.frames[:, :, i] = math.nan
         self.convergence[i] = 0.0
         self._turn[i] = (1.0, 0.0)
@@ -328,8 +340,9 @@ class FleetState:
         self._remaining(i, msg.battery_remaining)
 
     def _remaining(self, i: int, percent: int) -> None:
-        """Battery remaining from SYS_STATUS or BATTERY_STATUS (−1: not known)."""
-        if percent >= 0:
+        """Battery remaining from SYS_STATUS or BATTERY_STATUS, in percent: 0..100, −1
+        when the autopilot does not estimate it (anything else is not a reading)."""
+        if 0 <= percent <= 100:
             self.battery[i] = percent / 100.0
 
     def _gps_raw(self, i: int, msg: Any, now: float) -> None:
@@ -385,8 +398,9 @@ class FleetState:
 
     @property
     def located(self) -> BoolArray:
-        """Vehicles whose position in the mission frame is known."""
-        return np.isfinite(self.origin_en[:, 0]) & np.isfinite(self.local[:, 0])
+        """Vehicles whose position in the mission frame is known: origin known and the
+        latest local x, y and z all finite (one NaN axis, and the position is NaN)."""
+        return np.isfinite(self.origin_en[:, 0]) & np.isfinite(self.local).all(axis=1)
 
     def mode(self, i: int) -> str:
         """PX4 mode name of vehicle ``i``."""
