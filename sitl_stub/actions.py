@@ -47,8 +47,20 @@ Action = Out | SetInterval | SendNow | SetSigning
 
 
 def status_text(severity: int, text: str) -> Out:
-    """A STATUSTEXT (MAV_SEVERITY_*), cut to the field's length."""
-    return Out("STATUSTEXT", {"severity": severity, "text": text[:STATUSTEXT_LEN]})
+    """A STATUSTEXT (MAV_SEVERITY_*); the server sends a longer text in chunks."""
+    return Out("STATUSTEXT", {"severity": severity, "text": text})
+
+
+def text_chunks(fields: dict[str, Any], text_id: int) -> list[dict[str, Any]]:
+    """A STATUSTEXT's fields as PX4 sends them (``streams/STATUSTEXT.hpp``): the text in
+    chunks of the field's 50 characters, each with the message's ``id`` and its
+    ``chunk_seq``; a text of exactly 50 needs no terminating chunk."""
+    text = fields["text"]
+    pieces = [text[i : i + STATUSTEXT_LEN] for i in range(0, len(text), STATUSTEXT_LEN)]
+    return [
+        {**fields, "text": piece, "id": text_id, "chunk_seq": seq}
+        for seq, piece in enumerate(pieces or [""])
+    ]
 
 
 def command_ack(command: int, result: int, requester: tuple[int, int]) -> Out:

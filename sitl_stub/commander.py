@@ -16,7 +16,6 @@ from .actions import Action, status_text
 from .battery import WARNING_TEXT, Battery
 from .dynamics import Guidance, Kin, Vec3
 from .failsafe import (
-    CAUSE_TEXT,
     DISARM,
     Failsafe,
     FailsafeAction,
@@ -27,12 +26,16 @@ from .failsafe import (
 )
 from .flight_log import FlightLog
 from .inputs import Inputs
-from .land_detector import LandDetector
+from .land_detector import LANDING, TAKEOFF, LandDetector
 from .modes import Main, Mode
 from .navigator import Navigator
 from .params import ParamStore
 
-_MANUAL_MAINS = (Main.POSCTL, Main.ALTCTL, Main.STABILIZED, Main.MANUAL)
+_MANUAL_MAINS = (Main.POSCTL, Main.ALTCTL, Main.STABILIZED, Main.MANUAL, Main.ACRO)
+#: modes PX4 does not return to after a disarm: those that prevent arming, and takeoff
+#: (``UserModeIntention``: ``_nav_state_after_disarming``)
+_NOT_AFTER_DISARM = (Mode.LAND, Mode.RTL, Mode.TAKEOFF)
+INFO = mavlink2.MAV_SEVERITY_INFO
 
 
 class Commander:
@@ -48,6 +51,7 @@ class Commander:
         self.failsafes = Failsafes()
         self.mode = Mode.LOITER  # what HEARTBEAT reports (nav state)
         self.intent = Mode.LOITER  # what the user asked for (PX4's user intention)
+        self.after_disarm = Mode.LOITER  # the mode a disarm returns to
         self.armed = False
         self.home: Vec3 = (0.0, 0.0, 0.0)
         self.guidance = Guidance()
@@ -81,9 +85,13 @@ class Commander:
 
     @property
     def system_status(self) -> int:
-        """MAV_STATE: STANDBY disarmed, ACTIVE armed, CRITICAL armed in a failsafe."""
+        """MAV_STATE as PX4's HEARTBEAT has it: disarmed, STANDBY if it could arm now and
+        UNINIT if not (PX4's arming state stays "init"); armed, ACTIVE, or CRITICAL in a
+        failsafe."""
         if not self.armed:
-            return int(mavlink2.MAV_STATE_STANDBY)
+            if self.arming_refusal(self.now) is None:
+                return int(mavlink2.MAV_STATE_STANDBY)
+            return int(mavlink2.MAV_STATE_UNINIT)
         if self.failsafe is not None:
             return int(mavlink2.MAV_STATE_CRITICAL)
         return int(mavlink2.MAV_STATE_ACTIVE)
@@ -121,37 +129,59 @@ class Commander:
 
     # ----------------------------------------------------------- transitions
     def set_mode(
-        self, mode: Mode, now: float, *, intent: bool = True, target: Vec3 | None = None
+        self,
+        mode: Mode,
+        now: float,
+        *,
+        intent: bool = True,
+        target: Vec3 | None = None,
+        out: list[Action] | None = None,
     ) -> None:
-        """Fly ``mode``; as the user's intention (``intent``) this also ends a failsafe."""
+        """Fly ``mode``; as the user's intention (``intent``) this also ends a failsafe.
+        What PX4 says on entering it (a return's altitude) goes to ``out``."""
         if intent:
             self.intent = mode
             self.failsafes.active = None
+            if mode not in _NOT_AFTER_DISARM:
+                self.after_disarm = mode
         if mode == self.mode:
             return
         self.mode = mode
         self.log.add(now, mode.label)
-        self._enter(mode, target)
+        self._enter(mode, target, out)
 
-    def reenter_mode(self) -> None:
+    def reenter_mode(self, out: list[Action]) -> None:
         """Set the current mode up again (a new takeoff altitude in TAKEOFF)."""
-        self._enter(self.mode)
+        self._enter(self.mode, out=out)
 
-    def _enter(self, mode: Mode, target: Vec3 | None = None) -> None:
-        self.navigator.enter(mode, self.kin, self.home, self.in_air, target)
+    def _enter(
+        self, mode: Mode, target: Vec3 | None = None, out: list[Action] | None = None
+    ) -> None:
+        said = out if self.armed else None  # PX4's navigator speaks only while armed
+        self.navigator.enter(mode, self.kin, self.home, self.in_air, target, said)
+        if mode == Mode.TAKEOFF:
+            spooled_up = self.land.arm_time + self.params["COM_SPOOLUP_TIME"]
+            self.navigator.start_takeoff(self.now, spooled_up, self.in_air)
+            if said is not None:
+                self.navigator.announce_takeoff(said)
         self.guide()
 
-    def arm(self, now: float) -> None:
+    def arm(self, now: float, out: list[Action]) -> None:
         self.armed = True
         self.land.reset(now)
         self.home = (self.kin.x, self.kin.y, self.kin.z)  # PX4 sets home on arming
         self.log.add(now, "armed")
-        self._enter(self.mode)
+        out.append(status_text(INFO, "Armed by external command"))
+        self._enter(self.mode, out=out)
 
-    def disarm(self, now: float, why: str) -> None:
+    def disarm(self, now: float, why: str, out: list[Action]) -> None:
+        """Disarm (``why``: PX4's reason, "external command", "landing", ...) and go back
+        to the last mode the user chose that allows arming, as PX4 does."""
         self.armed = False
         self.failsafes.active = None
         self.log.add(now, f"disarmed ({why})")
+        out.append(status_text(INFO, f"Disarmed by {why}"))
+        self.set_mode(self.after_disarm, now)
         self.guide()
 
     def offboard_setpoint(self, now: float) -> None:
@@ -172,7 +202,7 @@ class Commander:
         elif self.mode == Mode.POSCTL:
             new = guidance.position_mode(self.params, self.inputs.sticks, self.kin.yaw)
         else:
-            new = self.navigator.guidance(self.mode, self.kin, self.home, self.in_air)
+            new = self.navigator.guidance(self.mode, self.kin, self.home, self.in_air, self.now)
         if new != self.guidance:
             self.guidance = new
             self.guidance_dirty = True
@@ -186,7 +216,7 @@ class Commander:
         if self.armed:
             self._land_detector_step(now, out)
         if self.armed:
-            self._navigate(now)
+            self._navigate(now, out)
             self._failsafes_step(now, out)
         self.guide()
         return out
@@ -203,18 +233,21 @@ class Commander:
             self._start_failsafe(now, "battery", action, out, sticky=True)
 
     def _land_detector_step(self, now: float, out: list[Action]) -> None:
-        self.land.update(now, self.kin)
+        event = self.land.update(now, self.kin)
+        if event == TAKEOFF:
+            out.append(status_text(INFO, "Takeoff detected"))
+        elif event == LANDING:
+            out.append(status_text(INFO, "Landing detected"))
         reason = self.land.auto_disarm(now)
         if reason is not None:
-            out.append(status_text(mavlink2.MAV_SEVERITY_INFO, f"Disarmed by {reason}"))
-            self.disarm(now, reason)
+            self.disarm(now, reason, out)
 
-    def _navigate(self, now: float) -> None:
+    def _navigate(self, now: float, out: list[Action]) -> None:
         if self.mode == Mode.TAKEOFF:
             if self.navigator.takeoff_done(self.kin, self.land.left_ground):
                 self.set_mode(Mode.LOITER, now, target=self.navigator.hold_target)
         elif self.mode == Mode.RTL:
-            self.navigator.rtl_progress(now, self.kin, self.home)
+            self.navigator.rtl_progress(now, self.kin, self.home, out)
 
     # ------------------------------------------------------------- failsafes
     def _failsafes_step(self, now: float, out: list[Action]) -> None:
@@ -234,12 +267,12 @@ class Commander:
         due = self.failsafes.due(now)
         if due is None:
             return
+        if due.holds:  # the hold is over: PX4 notifies the worse action
+            out.append(status_text(mavlink2.MAV_SEVERITY_CRITICAL, "Failsafe activated"))
         if due.action == DISARM:
-            self.disarm(now, f"failsafe {due.cause}")
+            self.disarm(now, "failsafe", out)
         elif isinstance(due.action, Mode):
-            text = f"Failsafe activated: {due.action.label}"
-            out.append(status_text(mavlink2.MAV_SEVERITY_WARNING, text))
-            self.set_mode(due.action, now, intent=False)
+            self.set_mode(due.action, now, intent=False, out=out)
 
     def _start_failsafe(
         self,
@@ -257,12 +290,15 @@ class Commander:
         )
         if started is None:
             return
-        holding = ", holding" if started.holds else ""
-        text = f"Failsafe: {CAUSE_TEXT[cause]}{holding}"
+        # failsafe/framework.cpp, notifyUser (the cause goes out as an event only)
+        if started.holds:
+            text = f"Failsafe activated: entering Hold for {round(started.delay)} seconds"
+        else:
+            text = "Failsafe activated"
         out.append(status_text(mavlink2.MAV_SEVERITY_CRITICAL, text))
         self.log.add(now, f"failsafe {cause}")
         if started.holds:
-            self.set_mode(Mode.LOITER if self.in_air else self.mode, now, intent=False)
+            self.set_mode(Mode.LOITER if self.in_air else self.mode, now, intent=False, out=out)
 
     def _clear_failsafe(self, now: float) -> None:
         ended = self.failsafes.clear()

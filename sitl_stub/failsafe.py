@@ -18,14 +18,10 @@ DISARM = "disarm"
 FailsafeAction = Mode | str  # a Mode to switch to, or DISARM
 
 #: PX4's failsafe Action order (``failsafe/framework.h``); disarm outranks them all
-_SEVERITY = {Mode.POSCTL: 2, Mode.LOITER: 5, Mode.RTL: 6, Mode.LAND: 7}
+_SEVERITY = {
+    Mode.POSCTL: 2, Mode.ALTCTL: 3, Mode.STABILIZED: 4, Mode.LOITER: 5, Mode.RTL: 6, Mode.LAND: 7,
+}  # fmt: skip
 _DISARM_SEVERITY = 9
-
-CAUSE_TEXT = {
-    "offboard": "No offboard signal",
-    "gcs": "No connection to the GCS",
-    "battery": "Battery level",
-}
 
 
 def severity(action: FailsafeAction) -> int:
@@ -36,9 +32,12 @@ def severity(action: FailsafeAction) -> int:
 
 
 def offboard_loss_action(com_obl_rc_act: int, manual_alive: bool) -> FailsafeAction:
-    """COM_OBL_RC_ACT: position, altitude and stabilized fall back to Hold without RC."""
-    if com_obl_rc_act in (0, 1, 2):
-        return Mode.POSCTL if manual_alive else Mode.LOITER
+    """COM_OBL_RC_ACT. Position, altitude and stabilized need RC: without it PX4's
+    fallback chain (``failsafe.cpp``, ``checkModeFallback``: position → altitude →
+    stabilized, then "the intended mode cannot run") ends in Return."""
+    manual = {0: Mode.POSCTL, 1: Mode.ALTCTL, 2: Mode.STABILIZED}
+    if com_obl_rc_act in manual:
+        return manual[com_obl_rc_act] if manual_alive else Mode.RTL
     return {3: Mode.RTL, 4: Mode.LAND, 5: Mode.LOITER}.get(com_obl_rc_act, DISARM)
 
 

@@ -1,8 +1,12 @@
 """PX4 flight modes as a ground station sees them: custom_mode and base_mode encoding.
 
-PX4 packs its mode into HEARTBEAT.custom_mode as ``main << 16 | sub << 24`` and sets
-base_mode flags per mode (see PX4 ``get_mavlink_navigation_mode``). DO_SET_MODE carries the
-same numbers in param2 (main) and param3 (sub).
+PX4 packs its mode into HEARTBEAT.custom_mode as ``main << 16 | sub << 24``. Its
+base_mode flags follow the mode's control flags (``src/modules/mavlink/streams/
+HEARTBEAT.hpp``: manual input → MANUAL_INPUT, attitude control → STABILIZE, auto →
+AUTO | GUIDED | STABILIZE; ``ModeUtil/control_mode.cpp`` sets them per mode), so OFFBOARD
+is STABILIZE once a setpoint has arrived (its flags are the last setpoint's), and nothing
+before. DO_SET_MODE carries
+the same numbers in param2 (main) and param3 (sub).
 """
 
 from __future__ import annotations
@@ -48,6 +52,7 @@ class Mode(Enum):
     ALTCTL = (Main.ALTCTL, 0)
     POSCTL = (Main.POSCTL, 0)
     STABILIZED = (Main.STABILIZED, 0)
+    ACRO = (Main.ACRO, 0)
     OFFBOARD = (Main.OFFBOARD, 0)
     TAKEOFF = (Main.AUTO, AutoSub.TAKEOFF)
     LOITER = (Main.AUTO, AutoSub.LOITER)
@@ -64,37 +69,72 @@ class Mode(Enum):
         return Main(main).name
 
     @property
+    def ui_name(self) -> str:
+        """The name PX4's refusals use (``mode_util::nav_state_names``), e.g. ``Position``."""
+        return _UI_NAMES[self]
+
+    @property
     def custom_mode(self) -> int:
         """HEARTBEAT.custom_mode for this mode."""
         main, sub = self.value
         return (int(main) << 16) | (int(sub) << 24)
 
-    def base_mode(self, armed: bool) -> int:
-        """HEARTBEAT.base_mode: custom-mode flag, armed flag and the per-mode flags."""
+    def base_mode(self, armed: bool, setpoint_seen: bool = False) -> int:
+        """HEARTBEAT.base_mode: custom-mode flag, armed flag and the mode's control flags
+        (OFFBOARD controls the attitude once a setpoint has been seen)."""
         main = self.value[0]
         flags = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         if armed:
             flags |= mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
-        if main in (Main.AUTO, Main.OFFBOARD):
+        if main == Main.AUTO:
             flags |= _AUTO | _GUIDED | _STABILIZE
-        elif main == Main.POSCTL:
-            flags |= _MANUAL_INPUT | _STABILIZE | _GUIDED
-        elif main in (Main.ALTCTL, Main.STABILIZED, Main.MANUAL):
+        elif main == Main.OFFBOARD:
+            flags |= _STABILIZE if setpoint_seen else 0
+        elif main == Main.ACRO:
+            flags |= _MANUAL_INPUT  # rates only: no attitude control
+        else:  # MANUAL, STABILIZED, ALTCTL, POSCTL: the multicopter holds its attitude
             flags |= _MANUAL_INPUT | _STABILIZE
         return int(flags)
 
 
 _BY_VALUE = {m.value: m for m in Mode}
+_UI_NAMES = {
+    Mode.MANUAL: "Manual",
+    Mode.ALTCTL: "Altitude",
+    Mode.POSCTL: "Position",
+    Mode.STABILIZED: "Stabilized",
+    Mode.ACRO: "Acro",
+    Mode.OFFBOARD: "Offboard",
+    Mode.TAKEOFF: "Takeoff",
+    Mode.LOITER: "Hold",
+    Mode.MISSION: "Mission",
+    Mode.RTL: "Return",
+    Mode.LAND: "Land",
+}
 
 
 def from_custom(main: int, sub: int) -> Mode | None:
     """The Mode for DO_SET_MODE's (main, sub), or None for a mode the stub does not fly.
 
-    PX4 treats a non-AUTO main mode's sub mode as irrelevant, so it is ignored here too.
+    PX4 treats a non-AUTO main mode's sub mode as irrelevant, so it is ignored here too;
+    AUTO with sub mode 0 is AUTO.MISSION (``Commander.cpp``, ``handle_command``).
     """
     if main != Main.AUTO:
         sub = 0
+    elif sub == 0:
+        sub = AutoSub.MISSION
     return _BY_VALUE.get((main, sub))
+
+
+def from_base_mode(base_mode: int) -> Mode | None:
+    """DO_SET_MODE without CUSTOM_MODE_ENABLED: the mode PX4 reads from the base flags."""
+    if base_mode & _AUTO:
+        return Mode.MISSION
+    if base_mode & _MANUAL_INPUT:
+        if base_mode & _GUIDED:
+            return Mode.POSCTL
+        return Mode.STABILIZED if base_mode & _STABILIZE else Mode.MANUAL
+    return None
 
 
 def split_custom_mode(custom_mode: int) -> tuple[int, int]:

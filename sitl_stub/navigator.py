@@ -1,9 +1,11 @@
 """Guidance in the AUTO modes: take off, hold, land, return to launch.
 
 A simplified ``src/modules/navigator``: where to hold or climb to, and the phase of a
-return (climb to RTL_RETURN_ALT, fly home at MPC_XY_CRUISE, descend to RTL_DESCEND_ALT,
-wait RTL_LAND_DELAY, land). The commander says when a mode is entered and asks each period
-whether a takeoff is done.
+return (climb to the return altitude, fly home at MPC_XY_CRUISE, descend to
+RTL_DESCEND_ALT, wait RTL_LAND_DELAY, land), with the texts PX4's navigator sends. The
+return altitude is PX4's (``rtl.cpp``, ``computeReturnAltitude``): RTL_RETURN_ALT above
+home, lower near home inside the RTL_CONE_ANG cone, never below the current altitude. The
+commander says when a mode is entered and asks each period whether a takeoff is done.
 """
 
 from __future__ import annotations
@@ -12,12 +14,16 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 
+from pymavlink.dialects.v20 import common as mavlink2
+
 from . import guidance
-from .dynamics import NAN, Guidance, Kin, Vec3
+from .actions import Action, status_text
+from .dynamics import GRAVITY, NAN, Guidance, Kin, Vec3
 from .modes import Mode
 from .params import ParamStore
 
 TAKEOFF_ALT_RADIUS = 0.8  # NAV_MC_ALT_RAD: takeoff is done this close to the altitude
+INFO = mavlink2.MAV_SEVERITY_INFO
 RTL_ARRIVE_RADIUS = 1.0  # m from home: the return leg is done
 RTL_ALT_RADIUS = 0.5  # m from a return altitude: that climb or descent is done
 
@@ -47,14 +53,67 @@ class Navigator:
         """In the final descent of a return."""
         return self.rtl_phase == RtlPhase.LAND
 
-    def set_takeoff_altitude(self, amsl: float, origin_alt: float) -> None:
+    origin_alt: float = 0.0  # AMSL altitude of the local origin (z = 0)
+    takeoff_ramp_from: float | None = None  # when a takeoff's climb-rate ramp starts
+
+    def start_takeoff(self, now: float, spooled_up: float, in_air: bool) -> None:
+        """A takeoff from the ground waits for the motors to spool up (COM_SPOOLUP_TIME
+        after arming), then ramps the climb rate over MPC_TKO_RAMP_T, as PX4's
+        ``TakeoffHandling`` does; in the air it just climbs."""
+        self.takeoff_ramp_from = None if in_air else max(now, spooled_up)
+
+    def takeoff_climb_rate(self, now: float) -> float:
+        """PX4's takeoff ramp: from -g / MPC_Z_VEL_P_ACC (a descent: no thrust beyond the
+        hover's) up to MPC_TKO_SPEED, so the vehicle lifts off part way through it."""
+        speed = self.params["MPC_TKO_SPEED"]
+        ramp_from, ramp = self.takeoff_ramp_from, self.params["MPC_TKO_RAMP_T"]
+        if ramp_from is None or ramp <= 0:
+            return speed
+        start = -GRAVITY / max(self.params["MPC_Z_VEL_P_ACC"], 0.01)
+        progress = min(max((now - ramp_from) / ramp, 0.0), 1.0)
+        return max(start + progress * (speed - start), 0.0)
+
+    def set_takeoff_altitude(self, amsl: float) -> None:
         """NAV_TAKEOFF param7, an AMSL altitude (NaN: MIS_TAKEOFF_ALT above home)."""
-        self.takeoff_z = origin_alt - amsl if math.isfinite(amsl) else NAN
+        self.takeoff_z = self.origin_alt - amsl if math.isfinite(amsl) else NAN
+
+    def announce_takeoff(self, out: list[Action]) -> None:
+        """What PX4's takeoff says when it starts while armed, if it takes the default."""
+        if not math.isfinite(self.takeoff_z):
+            text = f"Using default takeoff altitude: {self.params['MIS_TAKEOFF_ALT']:.1f} m"
+            out.append(status_text(INFO, text))
+
+    def return_altitude(self, kin: Kin, home: Vec3) -> float:
+        """PX4's return altitude (AMSL) for a multicopter with RTL_CONE_ANG > 0, home as
+        the destination (``RTL::computeReturnAltitude``)."""
+        params = self.params
+        dest_alt = self.origin_alt - home[2]
+        current = self.origin_alt - kin.z
+        highest = dest_alt + params["RTL_RETURN_ALT"]
+        dist = math.hypot(kin.x - home[0], kin.y - home[1])
+        acc_rad = params["NAV_ACC_RAD"]
+        if params["RTL_CONE_ANG"] <= 0:
+            return max(current, highest)
+        if dist <= acc_rad:
+            alt = dest_alt + 2.0 * dist
+        else:
+            alt = highest
+            if dist <= params["RTL_MIN_DIST"]:
+                half_angle = math.radians(min(max(params["RTL_CONE_ANG"], 1.0), 89.0))
+                alt = min(dist / math.tan(half_angle) + dest_alt, alt)
+            alt = max(alt, dest_alt + 2.0 * acc_rad)
+        return min(max(alt, current), highest)
 
     def enter(
-        self, mode: Mode, kin: Kin, home: Vec3, in_air: bool, target: Vec3 | None = None
+        self,
+        mode: Mode,
+        kin: Kin,
+        home: Vec3,
+        in_air: bool,
+        target: Vec3 | None = None,
+        out: list[Action] | None = None,
     ) -> None:
-        """Set up ``mode``: where to hold, climb to, or return from."""
+        """Set up ``mode``: where to hold, climb to, or return from (and what PX4 says)."""
         home_z = home[2]
         self.rtl_phase = RtlPhase.NONE
         if target is not None:
@@ -69,9 +128,19 @@ class Navigator:
         elif mode == Mode.LAND:
             self.hold_target = (kin.x, kin.y, 0.0)
         elif mode == Mode.RTL:
-            self.rtl_phase = RtlPhase.CLIMB
-            return_z = home_z - self.params["RTL_RETURN_ALT"]
-            self.hold_target = (kin.x, kin.y, min(kin.z, return_z))
+            self._enter_rtl(kin, home, in_air, out if out is not None else [])
+
+    def _enter_rtl(self, kin: Kin, home: Vec3, in_air: bool, out: list[Action]) -> None:
+        """A return: on the ground it does nothing; else climb (if below the return
+        altitude), fly home, descend, land."""
+        rtl_alt = self.return_altitude(kin, home)
+        above = rtl_alt - (self.origin_alt - home[2])
+        text = (
+            f"RTL: start return at {math.ceil(rtl_alt)} m ({math.ceil(above)} m above destination)"
+        )
+        out.append(status_text(INFO, text))
+        self.hold_target = (kin.x, kin.y, min(kin.z, self.origin_alt - rtl_alt))
+        self.rtl_phase = RtlPhase.CLIMB if in_air else RtlPhase.NONE
 
     def takeoff_done(self, kin: Kin, left_ground: bool) -> bool:
         """The takeoff altitude is reached (the commander then holds there)."""
@@ -80,7 +149,7 @@ class Navigator:
             return True
         return False
 
-    def rtl_progress(self, now: float, kin: Kin, home: Vec3) -> None:
+    def rtl_progress(self, now: float, kin: Kin, home: Vec3, out: list[Action]) -> None:
         """Move a return to its next phase when the current one is done."""
         home_x, home_y, _ = home
         if self.rtl_phase == RtlPhase.CLIMB:
@@ -94,12 +163,14 @@ class Navigator:
             waited = now - self.rtl_since >= self.params["RTL_LAND_DELAY"]
             if kin.z >= self._descend_z(home) - RTL_ALT_RADIUS and waited:
                 self.rtl_phase = RtlPhase.LAND
+                out.append(status_text(INFO, "RTL: land at destination"))
 
-    def guidance(self, mode: Mode, kin: Kin, home: Vec3, in_air: bool) -> Guidance:
+    def guidance(self, mode: Mode, kin: Kin, home: Vec3, in_air: bool, now: float) -> Guidance:
         """What to fly in ``mode`` (any mode but OFFBOARD with a setpoint and POSCTL)."""
         params = self.params
         if mode == Mode.TAKEOFF:
-            return guidance.limited(params, self.hold_target, max_up=params["MPC_TKO_SPEED"])
+            climb = self.takeoff_climb_rate(now)
+            return guidance.limited(params, self.hold_target, max_up=climb)
         if mode == Mode.LAND:
             return self._land_here(kin)
         if mode == Mode.RTL:

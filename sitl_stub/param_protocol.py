@@ -1,8 +1,11 @@
 """The PARAM_* micro-protocol: list, read and set, each answered with PARAM_VALUE.
 
 As ``src/modules/mavlink/mavlink_parameters.cpp``: a list request may be broadcast, a
-read or set must name this vehicle, an unknown name is reported in a STATUSTEXT, and a set
-is answered with the value now held.
+read or set must name this vehicle, an unknown name or a set of the wrong type is ignored
+without an answer, and a set is answered with the value now held: twice when it changed
+the value (the reply, then PX4's notice of the changed parameter to every link). Values
+are stored as sent: PX4 does not hold a value to the range its parameter documentation
+gives (MPC_ACC_HOR_MAX 50 reads back 50); the modules that use one may clamp it.
 """
 
 from __future__ import annotations
@@ -10,9 +13,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from pymavlink.dialects.v20 import common as mavlink2
-
-from .actions import Action, Out, status_text
+from .actions import Action, Out
 from .commander import Commander
 from .params import SPECS, decode, encode
 from .vehicle_config import VehicleConfig
@@ -44,24 +45,24 @@ class ParamProtocol:
         by_name = msg.param_index < 0
         index = self.params.index(msg.param_id) if by_name else msg.param_index
         if index is None or not 0 <= index < len(self.params):
-            return [self._unknown(msg.param_id)]
+            return []
         return [self._value(index)]
 
     def _set(self, msg: Any, now: float) -> list[Action]:
         index = self.params.index(msg.param_id)
         if index is None:
-            return [self._unknown(msg.param_id)]
+            return []
         spec = SPECS[index]
+        if msg.param_type != spec.type:
+            self.commander.log.add(now, f"param {spec.name}: type mismatch, ignored")
+            return []
         value = decode(spec, msg.param_value)
-        if math.isfinite(value):
-            self.params.set(spec.name, value)
-            self.commander.log.add(now, f"param {spec.name}={value:g}")
-            self.commander.guide()
-        return [self._value(index)]
-
-    @staticmethod
-    def _unknown(name: str) -> Out:
-        return status_text(mavlink2.MAV_SEVERITY_WARNING, f"unknown param: {name}")
+        if not math.isfinite(value) or value == self.params[spec.name]:
+            return [self._value(index)]
+        self.params.set(spec.name, value)
+        self.commander.log.add(now, f"param {spec.name}={value:g}")
+        self.commander.guide()
+        return [self._value(index), self._value(index)]
 
     def _value(self, index: int) -> Out:
         spec = SPECS[index]

@@ -283,7 +283,9 @@ class Stub:
         """Carry out what vehicle i asked for; its messages go out as one bundle."""
         frames: list[bytes] = []
         for action in actions:
-            if isinstance(action, Out):
+            if isinstance(action, Out) and action.name == "STATUSTEXT":
+                frames.extend(self.encoder.status_text(i, action.fields))
+            elif isinstance(action, Out):
                 frames.append(self.encoder.frame(i, action.name, action.fields))
             elif isinstance(action, SetInterval):
                 self.scheduler.set_interval(i, action.msgid, action.interval, self.sim_time)

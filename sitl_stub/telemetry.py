@@ -17,6 +17,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from . import wire
+from .actions import text_chunks
 from .battery import BatteryWarning
 from .dynamics import Snapshot
 from .setpoints import FRAME_LOCAL_NED, IGNORE_YAW, IGNORE_YAW_RATE
@@ -45,14 +46,16 @@ EXTENDED_SYS_STATE = mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE
 HOME_POSITION = mavlink2.MAVLINK_MSG_ID_HOME_POSITION
 
 #: PX4's MAVLINK_MODE_ONBOARD defaults (mavlink_main.cpp), which SITL's offboard link
-#: (14540 + i) runs with. Streams the stub cannot encode are left out; GPS_RAW_INT, which
-#: PX4 sends at every GPS update, is off.
+#: (14540 + i) runs with, as measured on PX4 SITL (docs/px4-conformance.md). Streams the
+#: stub cannot encode are left out. GPS_GLOBAL_ORIGIN is configured at 1 Hz but PX4's
+#: stream sends it only when the origin changes: at rest, never (the stub sends it to a
+#: new partner and on request). GPS_RAW_INT comes with every GPS update, 8 Hz on SIH.
 ONBOARD_RATES: dict[int, float] = {
     LOCAL_POSITION_NED: 30.0,
     ATTITUDE: 100.0,
     ATTITUDE_QUATERNION: 50.0,
     GLOBAL_POSITION_INT: 50.0,
-    GPS_GLOBAL_ORIGIN: 1.0,
+    GPS_GLOBAL_ORIGIN: 0.0,
     ALTITUDE: 10.0,
     POSITION_TARGET_LOCAL_NED: 10.0,
     TIMESYNC: 10.0,
@@ -61,7 +64,7 @@ ONBOARD_RATES: dict[int, float] = {
     BATTERY_STATUS: 0.5,
     HOME_POSITION: 0.5,
     HEARTBEAT: 1.0,
-    GPS_RAW_INT: 0.0,
+    GPS_RAW_INT: 8.0,
 }
 LIGHT_RATES: dict[int, float] = {
     **{msgid: 0.0 for msgid in ONBOARD_RATES},
@@ -192,6 +195,7 @@ class Encoder:
         self.vehicles = vehicles
         self.origins = origins
         self.seq = [0] * len(vehicles)
+        self.text_ids = [0] * len(vehicles)  # STATUSTEXT.id, one per text (PX4 counts from 0)
         self.signing: list[Signing | None] = [None] * len(vehicles)
         self.now = 0.0  # simulated time, for signature timestamps
         self.specs = {msgid: wire.spec(msgid) for msgid in (*ONBOARD_RATES, *REQUESTABLE)}
@@ -230,6 +234,12 @@ class Encoder:
         self.seq[i] = (seq + 1) & 0xFF
         cfg = self.vehicles[i].cfg
         return wire.encode(seq, cfg.sysid, cfg.compid, spec, fields, self.signing[i], self.now)
+
+    def status_text(self, i: int, fields: dict[str, Any]) -> list[bytes]:
+        """A STATUSTEXT as PX4 sends it: a new id per text, in chunks of 50 characters."""
+        text_id = self.text_ids[i]
+        self.text_ids[i] = (text_id + 1) & 0xFFFF
+        return [self.frame(i, "STATUSTEXT", chunk) for chunk in text_chunks(fields, text_id)]
 
     def build(self, i: int, msgid: int, snap: Snapshot) -> bytes:
         """The current value of stream ``msgid`` for vehicle i."""
@@ -280,7 +290,7 @@ class Encoder:
         return {
             "type": mavlink2.MAV_TYPE_QUADROTOR,
             "autopilot": mavlink2.MAV_AUTOPILOT_PX4,
-            "base_mode": vehicle.mode.base_mode(vehicle.armed),
+            "base_mode": vehicle.mode.base_mode(vehicle.armed, vehicle.setpoint_seen),
             "custom_mode": vehicle.mode.custom_mode,
             "system_status": vehicle.system_status,
             "mavlink_version": MAVLINK_VERSION,

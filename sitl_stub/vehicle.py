@@ -34,6 +34,7 @@ class Vehicle:
         self.params.set("MAV_SYS_ID", cfg.sysid)
         self.flight_log = FlightLog()
         self.commander = Commander(self.params, self.flight_log)
+        self.commander.navigator.origin_alt = cfg.origin_alt
         self.receiver = Receiver(cfg, self.commander)
         self.flight_log.add(0.0, f"boot {self.commander.mode.label}")
 
@@ -101,6 +102,12 @@ class Vehicle:
 
     def arming_refusal(self, now: float) -> str | None:
         return self.commander.arming_refusal(now)
+
+    @property
+    def setpoint_seen(self) -> bool:
+        """A valid offboard setpoint has arrived since boot (PX4's OFFBOARD control flags
+        keep the last one's: OFFBOARD controls the attitude from then on)."""
+        return self.commander.inputs.setpoint is not None
 
     def offboard_signal(self, now: float) -> bool:
         return self.commander.inputs.offboard_signal(now)

@@ -14,6 +14,7 @@ import contextlib
 import ctypes
 import os
 import signal
+import socket
 import tarfile
 import time
 from pathlib import Path
@@ -26,6 +27,9 @@ TARBALL = "px4_sitl_sih.tar.gz"
 BUNDLE_ENV = "SWARM_CTL_PX4_BUNDLE"
 #: PX4's px4-rc.mavlink sends instance 10 and above to 14549: one port, many vehicles
 MAX_VEHICLES = 10
+#: the UDP ports px4-rc.mavlink binds for instance i, each base + i: the API link (14580),
+#: the GCS link (18570), the payload and gimbal links (14280, 13030), SIH's display (19450)
+INSTANCE_BIND_BASES = (14580, 18570, 14280, 13030, 19450)
 READY_TIMEOUT = 30.0  # wall s for every instance's startup script
 STOP_GRACE = 10.0  # wall s between SIGTERM and SIGKILL
 _READY_LINE = b"Startup script returned successfully"
@@ -80,6 +84,107 @@ def _die_with_parent() -> None:
         ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
+def unpack(bundle: Path, workdir: Path) -> Path:
+    """The bundle's tarball unpacked once into ``workdir/dist`` (as up.sh does)."""
+    dist = workdir / "dist"
+    if not (dist / "bin" / "px4").is_file():
+        dist.mkdir(parents=True, exist_ok=True)
+        with tarfile.open(bundle / TARBALL) as tar:
+            tar.extractall(dist, filter="tar")
+    return dist
+
+
+def instance_ports_free(index: int) -> bool:
+    """Whether instance ``index`` could start here now: the UDP ports PX4 binds for it
+    (:data:`INSTANCE_BIND_BASES`) and its API link's ground-station port are all free."""
+    ports = [base + index for base in (*INSTANCE_BIND_BASES, SITL_BASE_PORT)]
+    socks: list[socket.socket] = []
+    try:
+        for port in ports:
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            socks.append(sock)
+            sock.bind(("0.0.0.0", port))
+        return True
+    except OSError:
+        return False
+    finally:
+        for sock in socks:
+            sock.close()
+
+
+async def spawn(
+    dist: Path, folder: Path, index: int, home: tuple[float, float, float]
+) -> asyncio.subprocess.Process:
+    """PX4 instance ``index`` (system id index+1, API link to 14540+index) running SIH in
+    ``folder``, homed at ``home``; its output goes to ``folder/out.log`` and ``err.log``."""
+    folder.mkdir(parents=True, exist_ok=True)
+    env = {
+        **os.environ,
+        "PX4_SYS_AUTOSTART": "10040",
+        "PX4_SIMULATOR": "sihsim",
+        "PX4_SIM_MODEL": "sihsim_quadx",
+        "PX4_HOME_LAT": f"{home[0]:.9f}",
+        "PX4_HOME_LON": f"{home[1]:.9f}",
+        "PX4_HOME_ALT": f"{home[2]:.3f}",
+    }
+    with open(folder / "out.log", "wb") as out, open(folder / "err.log", "wb") as err:
+        proc = await asyncio.create_subprocess_exec(
+            str(dist / "bin" / "px4"),
+            "-d",
+            "-i",
+            str(index),
+            str(dist / "etc"),
+            cwd=folder,
+            env=env,
+            stdin=asyncio.subprocess.DEVNULL,
+            stdout=out,
+            stderr=err,
+            start_new_session=True,  # our Ctrl-C is ours; we stop them after landing
+            preexec_fn=_die_with_parent,
+        )
+    (folder / "px4.pid").write_text(f"{proc.pid}\n")
+    return proc
+
+
+async def wait_ready(
+    instances: list[tuple[Path, asyncio.subprocess.Process]], timeout: float = READY_TIMEOUT
+) -> None:
+    """Until every instance's startup script has finished (or one has died)."""
+    deadline = time.monotonic() + timeout
+    pending = dict(enumerate(instances))
+    while pending:
+        for i, (folder, proc) in list(pending.items()):
+            if _READY_LINE in (folder / "out.log").read_bytes():
+                del pending[i]
+            elif proc.returncode is not None:
+                raise Px4Error(f"PX4 instance {i} exited at start: {_last_line(folder)}")
+        if pending and time.monotonic() > deadline:
+            raise Px4Error(f"PX4 instances {sorted(pending)} not up in {timeout:g} s")
+        if pending:
+            await asyncio.sleep(0.1)  # polling the log files, bounded by the deadline
+
+
+def _last_line(folder: Path) -> str:
+    for name in ("err.log", "out.log"):
+        lines = (folder / name).read_text(errors="replace").splitlines()
+        if lines:
+            return lines[-1].strip()
+    return "no output"
+
+
+async def stop(procs: list[asyncio.subprocess.Process]) -> None:
+    """SIGTERM every instance (PX4 closes its ULog), SIGKILL what outlives the grace."""
+    alive = [p for p in procs if p.returncode is None]  # their groups still exist
+    for proc in alive:
+        _signal_group(proc, signal.SIGTERM)
+    waits = [asyncio.wait_for(p.wait(), STOP_GRACE) for p in alive]
+    results = await asyncio.gather(*waits, return_exceptions=True)
+    for proc, res in zip(alive, results, strict=True):
+        if isinstance(res, BaseException):
+            _signal_group(proc, signal.SIGKILL)
+            await proc.wait()
+
+
 class Px4Sitl:
     """Async context manager running one PX4 SIH instance per mission vehicle."""
 
@@ -93,73 +198,13 @@ class Px4Sitl:
     def instance_dir(self, index: int) -> Path:
         return self.workdir / f"instance_{index}"
 
-    def _unpack(self) -> Path:
-        """The bundle's tarball unpacked once into this work folder (as up.sh does)."""
-        dist = self.workdir / "dist"
-        if not (dist / "bin" / "px4").is_file():
-            dist.mkdir(parents=True, exist_ok=True)
-            with tarfile.open(self.bundle / TARBALL) as tar:
-                tar.extractall(dist, filter="tar")
-        return dist
-
-    async def _spawn(self, dist: Path, index: int, home: tuple[float, float, float]) -> None:
-        d = self.instance_dir(index)
-        d.mkdir(parents=True, exist_ok=True)
-        env = {
-            **os.environ,
-            "PX4_SYS_AUTOSTART": "10040",
-            "PX4_SIMULATOR": "sihsim",
-            "PX4_SIM_MODEL": "sihsim_quadx",
-            "PX4_HOME_LAT": f"{home[0]:.9f}",
-            "PX4_HOME_LON": f"{home[1]:.9f}",
-            "PX4_HOME_ALT": f"{home[2]:.3f}",
-        }
-        with open(d / "out.log", "wb") as out, open(d / "err.log", "wb") as err:
-            proc = await asyncio.create_subprocess_exec(
-                str(dist / "bin" / "px4"),
-                "-d",
-                "-i",
-                str(index),
-                str(dist / "etc"),
-                cwd=d,
-                env=env,
-                stdin=asyncio.subprocess.DEVNULL,
-                stdout=out,
-                stderr=err,
-                start_new_session=True,  # our Ctrl-C is ours; we stop them after landing
-                preexec_fn=_die_with_parent,
-            )
-        self.procs.append(proc)
-        (d / "px4.pid").write_text(f"{proc.pid}\n")
-
-    async def _wait_ready(self) -> None:
-        """Until every instance's startup script has finished (or one has died)."""
-        deadline = time.monotonic() + READY_TIMEOUT
-        pending = set(range(len(self.procs)))
-        while pending:
-            for i in list(pending):
-                if _READY_LINE in (self.instance_dir(i) / "out.log").read_bytes():
-                    pending.discard(i)
-                elif self.procs[i].returncode is not None:
-                    raise Px4Error(f"PX4 instance {i} exited at start: {self._last_line(i)}")
-            if pending and time.monotonic() > deadline:
-                raise Px4Error(f"PX4 instances {sorted(pending)} not up in {READY_TIMEOUT:g} s")
-            if pending:
-                await asyncio.sleep(0.1)  # polling the log files, bounded by the deadline
-
-    def _last_line(self, index: int) -> str:
-        for name in ("err.log", "out.log"):
-            lines = (self.instance_dir(index) / name).read_text(errors="replace").splitlines()
-            if lines:
-                return lines[-1].strip()
-        return "no output"
-
     async def __aenter__(self) -> Px4Sitl:
         try:
-            dist = self._unpack()
+            dist = unpack(self.bundle, self.workdir)
             for i, home in enumerate(instance_homes(self.mission)):
-                await self._spawn(dist, i, home)
-            await self._wait_ready()
+                self.procs.append(await spawn(dist, self.instance_dir(i), i, home))
+            folders = [self.instance_dir(i) for i in range(len(self.procs))]
+            await wait_ready(list(zip(folders, self.procs, strict=True)))
         except BaseException:
             await self.stop()
             raise
@@ -169,16 +214,8 @@ class Px4Sitl:
         await self.stop()
 
     async def stop(self) -> None:
-        """SIGTERM every instance (PX4 closes its ULog), SIGKILL what outlives the grace."""
-        alive = [p for p in self.procs if p.returncode is None]  # their groups still exist
-        for proc in alive:
-            _signal_group(proc, signal.SIGTERM)
-        waits = [asyncio.wait_for(p.wait(), STOP_GRACE) for p in alive]
-        results = await asyncio.gather(*waits, return_exceptions=True)
-        for proc, res in zip(alive, results, strict=True):
-            if isinstance(res, BaseException):
-                _signal_group(proc, signal.SIGKILL)
-                await proc.wait()
+        """Stop every instance this flight started."""
+        await stop(self.procs)
 
 
 def _signal_group(proc: asyncio.subprocess.Process, sig: signal.Signals) -> None:

@@ -248,10 +248,29 @@ def mode_of(hb: object) -> Mode | None:
     return decode_custom_mode(hb.custom_mode)  # type: ignore[attr-defined]
 
 
+async def set_mode_acks(gcs: Gcs, main: int, sub: int, base: int = 1) -> list[int]:
+    """DO_SET_MODE's two COMMAND_ACK results, as PX4 sends them: ACCEPTED first whatever
+    happens, then the commander's (docs/px4-conformance.md)."""
+    since = gcs.mark()
+    gcs.send(mavlink.MAVLink_command_long_message(1, 1, SET_MODE, 0, base, main, sub, 0, 0, 0, 0))
+
+    def acks() -> list[int]:
+        return [
+            m.result
+            for m in gcs.messages[since:]
+            if m.get_type() == "COMMAND_ACK" and m.command == SET_MODE
+        ]
+
+    await gcs.wait_for(lambda m: len(acks()) >= 2, since=since)
+    return acks()
+
+
 async def set_mode(gcs: Gcs, mode: Mode) -> int:
+    """DO_SET_MODE to ``mode``: the commander's result (PX4's second ACK)."""
     main, sub = mode.value
-    ack = await gcs.command(SET_MODE, 1, int(main), int(sub))
-    return int(ack.result)
+    first, result = await set_mode_acks(gcs, int(main), int(sub))
+    assert first == ACCEPTED
+    return result
 
 
 async def take_off(stub: Stub, gcs: Gcs) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl_stub import Stub, StubConfig
@@ -9,11 +10,9 @@ from sitl_stub.modes import Mode
 from tests.stub.conftest import (
     ACCEPTED,
     ARM,
-    FAILED,
+    HOME,
     LAND,
-    NAN,
     RTL,
-    SET_MODE,
     TAKEOFF,
     TEMP_REJECTED,
     UNSUPPORTED,
@@ -22,6 +21,7 @@ from tests.stub.conftest import (
     mode_of,
     open_gcs,
     set_mode,
+    set_mode_acks,
     stream_until,
     take_off,
     until,
@@ -30,15 +30,35 @@ from tests.stub.conftest import (
 
 async def test_heartbeat_encoding(stub_and_gcs: tuple[Stub, Gcs]) -> None:
     _stub, gcs = stub_and_gcs
-    hb = await gcs.wait_type("HEARTBEAT")
+    hb = await gcs.heartbeat_from_vehicle(lambda m: m.system_status == 3)  # STANDBY: armable
     assert hb._src == (1, 1)
-    assert (hb.type, hb.autopilot, hb.system_status) == (2, 12, 3)
+    assert (hb.type, hb.autopilot) == (2, 12)
     assert hb.custom_mode == 50593792  # AUTO.LOITER
-    assert hb.base_mode & 1 and not hb.base_mode & 128
+    assert hb.base_mode == 1 | 4 | 8 | 16  # custom, AUTO|GUIDED|STABILIZE in AUTO modes
     assert (await gcs.command(ARM, 1)).result == ACCEPTED
     hb = await gcs.heartbeat_from_vehicle(lambda m: m.base_mode & 128)
     assert hb.system_status == 4  # ACTIVE
-    assert hb.base_mode & (4 | 8 | 16) == 4 | 8 | 16  # AUTO|GUIDED|STABILIZE in AUTO modes
+
+
+async def test_heartbeat_base_mode_follows_the_control_flags(
+    stub_and_gcs: tuple[Stub, Gcs],
+) -> None:
+    """PX4's base_mode comes from the mode's control flags: manual modes hold the
+    attitude (STABILIZE) but are not GUIDED, ACRO holds rates only, OFFBOARD holds the
+    attitude once a setpoint has arrived; a disarmed vehicle that cannot arm in its mode
+    reports UNINIT."""
+    _stub, gcs = stub_and_gcs
+    expected = {Mode.POSCTL: 81, Mode.ALTCTL: 81, Mode.STABILIZED: 81, Mode.ACRO: 65}
+    for mode, base in expected.items():
+        assert await set_mode(gcs, mode) == ACCEPTED  # disarmed: any mode (no RC here)
+        hb = await gcs.heartbeat_from_vehicle(lambda m, mode=mode: mode_of(m) == mode)
+        assert (hb.base_mode, hb.system_status) == (base, 0)  # UNINIT: no RC to arm with
+    assert await set_mode(gcs, Mode.OFFBOARD) == ACCEPTED
+    hb = await gcs.heartbeat_from_vehicle(lambda m: mode_of(m) == Mode.OFFBOARD)
+    assert hb.base_mode == 1
+    gcs.setpoint(VEL_MASK)
+    hb = await gcs.heartbeat_from_vehicle(lambda m: m.base_mode == 17 and m.system_status == 3)
+    assert mode_of(hb) == Mode.OFFBOARD
 
 
 async def test_arm_refused_without_gcs_heartbeat(base_port: int) -> None:
@@ -48,7 +68,7 @@ async def test_arm_refused_without_gcs_heartbeat(base_port: int) -> None:
         ack = await gcs.command(ARM, 1)
         assert ack.result == TEMP_REJECTED
         text = await gcs.wait_type("STATUSTEXT", since=since)
-        assert "GCS" in text.text
+        assert text.text == "Arming denied: Resolve system health failures first"[:50]
         gcs.heartbeat()
         assert (await gcs.command(ARM, 1)).result == ACCEPTED
         gcs.close()
@@ -73,6 +93,17 @@ async def test_disarm_refused_in_air_unless_forced(stub_and_gcs: tuple[Stub, Gcs
     await until(lambda: stub.fleet.pos[0, 2] == 0.0)  # falls to the ground, not through it
 
 
+async def test_forced_arm_from_mavlink_still_runs_the_checks(
+    stub_and_gcs: tuple[Stub, Gcs],
+) -> None:
+    """PX4 arms a MAVLink command with the checks even when param2 says force
+    (``arm(reason, cmd.from_external || !forced)``): no arming in AUTO.LAND."""
+    stub, gcs = stub_and_gcs
+    assert await set_mode(gcs, Mode.LAND) == ACCEPTED
+    assert (await gcs.command(ARM, 1, 21196)).result == TEMP_REJECTED
+    assert not stub.vehicles[0].armed
+
+
 async def test_arm_refused_in_land_and_rtl(stub_and_gcs: tuple[Stub, Gcs]) -> None:
     _stub, gcs = stub_and_gcs
     for mode in (Mode.LAND, Mode.RTL):
@@ -94,7 +125,10 @@ async def test_offboard_arming_needs_a_setpoint_stream(stub_and_gcs: tuple[Stub,
 async def test_offboard_switch_in_air_needs_signal(stub_and_gcs: tuple[Stub, Gcs]) -> None:
     stub, gcs = stub_and_gcs
     await take_off(stub, gcs)
+    since = gcs.mark()
     assert await set_mode(gcs, Mode.OFFBOARD) == TEMP_REJECTED
+    text = await gcs.wait_type("STATUSTEXT", since=since)
+    assert text.text == "Switching to Offboard is currently not available"
     # A setpoint for another vehicle, or in an unsupported frame, is no proof of life.
     gcs.setpoint(VEL_MASK, target=(2, 1))
     gcs.setpoint(VEL_MASK, target=(1, 2))
@@ -110,22 +144,45 @@ async def test_unknown_command_and_wrong_target(stub_and_gcs: tuple[Stub, Gcs]) 
     ack = await gcs.command(31000)
     assert ack.result == UNSUPPORTED
     assert (ack.target_system, ack.target_component) == (255, 190)  # addressed to the sender
-    assert (await gcs.command(ARM, 1, target=(7, 1))).result == FAILED
-    assert (await gcs.command(ARM, 1, target=(1, 42))).result == FAILED
-    # evaluate_target_ok: a broadcast (system 0) is only good for the capability requests
-    assert (await gcs.command(ARM, 1, target=(0, 0))).result == FAILED
+    # another system or component: no answer at all (PX4 does not reject it)
+    for target in ((7, 1), (1, 42)):
+        with pytest.raises(AssertionError, match="timed out"):
+            await gcs.command(ARM, 1, target=target, timeout=1.0)
     assert not stub.vehicles[0].armed
-    assert (await gcs.command(520, 1, target=(0, 7))).result != FAILED
+    assert (await gcs.command(520, 1, target=(0, 7))).result == ACCEPTED
+    # a broadcast (system 0, component 0) is for everyone, this vehicle too
+    assert (await gcs.command(ARM, 1, target=(0, 0))).result == ACCEPTED
+    assert stub.vehicles[0].armed
 
 
 async def test_unsupported_mode_rejected(stub_and_gcs: tuple[Stub, Gcs]) -> None:
+    """Unknown modes are refused after PX4's first ACCEPTED, with PX4's texts."""
     stub, gcs = stub_and_gcs
-    since = gcs.mark()
-    assert (await gcs.command(SET_MODE, 1, 4, 4)).result == TEMP_REJECTED  # AUTO.MISSION
-    assert (await gcs.command(SET_MODE, 1, 3, 0)).result == TEMP_REJECTED  # POSCTL without RC
-    await gcs.wait_for(lambda m: m.get_type() == "STATUSTEXT" and "manual" in m.text, since=since)
+    for (base, main, sub), text in (
+        ((1, 99, 0), "Unsupported main mode"),
+        ((1, 4, 1), "Unsupported auto mode"),  # AUTO.READY
+        ((0, 4, 3), "Unsupported base mode"),  # no CUSTOM_MODE_ENABLED, no base flags
+    ):
+        since = gcs.mark()
+        assert await set_mode_acks(gcs, main, sub, base) == [ACCEPTED, TEMP_REJECTED]
+        assert (await gcs.wait_type("STATUSTEXT", since=since)).text == text
+    assert stub.vehicles[0].mode == Mode.LOITER
+
+
+async def test_modes_that_cannot_run_are_refused_only_in_the_air(
+    stub_and_gcs: tuple[Stub, Gcs],
+) -> None:
+    """While disarmed every mode is accepted (PX4: "Always allow mode change while
+    disarmed"); arming is then refused. In the air POSCTL needs RC."""
+    stub, gcs = stub_and_gcs
+    assert await set_mode(gcs, Mode.MISSION) == ACCEPTED
+    assert await set_mode(gcs, Mode.POSCTL) == ACCEPTED
+    assert (await gcs.command(ARM, 1)).result == TEMP_REJECTED
+    assert await set_mode(gcs, Mode.LOITER) == ACCEPTED
+    await take_off(stub, gcs)
+    assert await set_mode(gcs, Mode.POSCTL) == TEMP_REJECTED
     gcs.send(mavlink.MAVLink_manual_control_message(1, 0, 0, 500, 0, 0))
-    assert (await gcs.command(SET_MODE, 1, 3, 0)).result == ACCEPTED
+    assert await set_mode(gcs, Mode.POSCTL) == ACCEPTED
     assert stub.vehicles[0].mode == Mode.POSCTL
 
 
@@ -146,9 +203,12 @@ async def test_land_disarms_after_touchdown(stub_and_gcs: tuple[Stub, Gcs]) -> N
     await take_off(stub, gcs)
     assert (await gcs.command(LAND)).result == ACCEPTED
     await gcs.wait_for(lambda m: m.get_type() == "EXTENDED_SYS_STATE" and m.landed_state == 4)
-    await gcs.heartbeat_from_vehicle(lambda m: not m.base_mode & 128, timeout=15)
+    hb = await gcs.heartbeat_from_vehicle(lambda m: not m.base_mode & 128, timeout=15)
     assert stub.fleet.pos[0, 2] == 0.0
-    assert stub.vehicles[0].log[-1].event == "disarmed (landing)"
+    # disarmed, PX4 goes back to the last mode the user chose that allows arming
+    assert mode_of(hb) == Mode.LOITER
+    events = [e.event for e in stub.vehicles[0].log]
+    assert events[-2:] == ["disarmed (landing)", "AUTO.LOITER"]
 
 
 async def test_rtl_returns_to_home_and_lands(base_port: int) -> None:
@@ -183,12 +243,17 @@ async def test_auto_disarm_after_arming_without_takeoff(base_port: int) -> None:
         gcs.close()
 
 
-async def test_takeoff_refused_in_air_outside_takeoff(stub_and_gcs: tuple[Stub, Gcs]) -> None:
+async def test_takeoff_in_the_air_climbs_to_the_new_altitude(
+    stub_and_gcs: tuple[Stub, Gcs],
+) -> None:
+    """PX4 takes NAV_TAKEOFF in the air too: AUTO.TAKEOFF to the altitude, then hold."""
     stub, gcs = stub_and_gcs
     await take_off(stub, gcs)
     since = gcs.mark()
-    assert (await gcs.command(TAKEOFF, 0, 0, 0, 0, 0, 0, NAN)).result == TEMP_REJECTED
-    assert "Takeoff denied" in (await gcs.wait_type("STATUSTEXT", since=since)).text
+    assert (await gcs.command(TAKEOFF, 0, 0, 0, 0, 0, 0, HOME[2] + 6.0)).result == ACCEPTED
+    await until(lambda: stub.vehicles[0].mode == Mode.LOITER and stub.fleet.pos[0, 2] < -5.0)
+    texts = [m.text for m in gcs.messages[since:] if m.get_type() == "STATUSTEXT"]
+    assert "Using default takeoff altitude: 2.5 m" not in texts  # an altitude was given
 
 
 async def test_takeoff_to_param7_amsl_altitude(stub_and_gcs: tuple[Stub, Gcs]) -> None:

@@ -26,18 +26,22 @@ async def start_offboard(stub: Stub, gcs: Gcs) -> None:
     await stream_until(gcs, lambda: gcs.setpoint(VEL_MASK), lambda: stub.sim_time - start > 1.0)
 
 
-async def test_offboard_loss_holds_then_resumes(stub_and_gcs: tuple[Stub, Gcs]) -> None:
+async def test_offboard_loss_returns_then_resumes(stub_and_gcs: tuple[Stub, Gcs]) -> None:
+    """COM_OBL_RC_ACT = 0 (position mode) needs RC; without it PX4's fallback chain
+    (position, altitude, stabilized, then "cannot run") ends in Return, at once."""
     stub, gcs = stub_and_gcs
     await start_offboard(stub, gcs)
     t_last = stub.vehicles[0].last_setpoint
-    hb = await gcs.heartbeat_from_vehicle(lambda m: mode_of(m) == Mode.LOITER)
+    since = gcs.mark()
+    hb = await gcs.heartbeat_from_vehicle(lambda m: mode_of(m) == Mode.RTL)
     assert hb.system_status == 5  # CRITICAL while in failsafe
-    lost_at = next(e.t for e in stub.vehicles[0].log if e.event == "failsafe offboard")
+    log = stub.vehicles[0].log
+    lost_at = next(e.t for e in log if e.event.startswith("failsafe offboard"))
     assert 1.0 <= lost_at - t_last <= 1.2  # COM_OF_LOSS_T = 1 s
-    # COM_OBL_RC_ACT = 0 (position mode) without RC falls back to Hold: stays in Hold.
-    start = stub.sim_time
-    await until(lambda: stub.sim_time - start > 6.0)
-    assert stub.vehicles[0].mode == Mode.LOITER and stub.vehicles[0].armed
+    texts = [m.text for m in gcs.messages[since:] if m.get_type() == "STATUSTEXT"]
+    assert texts[0] == "Failsafe activated"
+    # next to home at 2.5 m, the return altitude is the current one (RTL_CONE_ANG)
+    assert texts[1].startswith("RTL: start return at 491 m (3 m above destination)")
     # The stream comes back: PX4 returns to the intended mode (offboard).
     since = gcs.mark()
 
@@ -107,10 +111,18 @@ async def test_battery_failure_refuses_arming_and_lands(base_port: int) -> None:
         gcs.close()
 
 
-async def test_battery_failure_default_action_only_warns(stub_and_gcs: tuple[Stub, Gcs]) -> None:
-    stub, gcs = stub_and_gcs
-    await take_off(stub, gcs)
-    since = gcs.mark()
-    stub.fail_battery(1)
-    await gcs.wait_for(lambda m: m.get_type() == "STATUSTEXT" and "attery" in m.text, since=since)
-    assert stub.vehicles[0].mode == Mode.LOITER  # COM_LOW_BAT_ACT = 0: warning only
+async def test_battery_failure_warns_only_with_action_0(base_port: int) -> None:
+    cfg = StubConfig(vehicles=1, base_port=base_port, speed=4.0, params={"COM_LOW_BAT_ACT": 0})
+    async with Stub(cfg) as stub:
+        gcs = await open_gcs(base_port)
+        gcs.start_heartbeats()
+        await take_off(stub, gcs)
+        since = gcs.mark()
+        stub.fail_battery(1)
+        await gcs.wait_for(
+            lambda m: m.get_type() == "STATUSTEXT" and "attery" in m.text, since=since
+        )
+        start = stub.sim_time
+        await until(lambda: stub.sim_time - start > 6.0)  # longer than COM_FAIL_ACT_T
+        assert stub.vehicles[0].mode == Mode.LOITER  # COM_LOW_BAT_ACT = 0: warning only
+        gcs.close()

@@ -103,7 +103,8 @@ async def fly_mission(d: Drone, stub: Stub, sysid: int) -> None:
     await first(d.telemetry.subscribe_landed_state(), lambda s: s.name == "ON_GROUND", 30)
     await first(d.telemetry.subscribe_armed(), lambda a: not a, 30)
     log = [e.event for e in stub.vehicles[i].log]
-    assert "OFFBOARD" in log and "AUTO.LAND" in log and log[-1] == "disarmed (landing)"
+    assert "OFFBOARD" in log and "AUTO.LAND" in log
+    assert log[-2:] == ["disarmed (landing)", "AUTO.LOITER"]  # PX4 holds again once disarmed
 
 
 @pytest.fixture

@@ -41,7 +41,9 @@ async def test_default_onboard_rates(base_port: int) -> None:
         assert 58 <= got.count("LOCAL_POSITION_NED") <= 68
         assert 80 <= got.count("ATTITUDE_QUATERNION") <= 110
         assert 80 <= got.count("GLOBAL_POSITION_INT") <= 110
-        assert 1 <= got.count("GPS_GLOBAL_ORIGIN") <= 3
+        # PX4 sends GPS_GLOBAL_ORIGIN when it changes (and to a new partner: here, once)
+        assert got.count("GPS_GLOBAL_ORIGIN") <= 1
+        assert 14 <= got.count("GPS_RAW_INT") <= 18  # every GPS update, 8 Hz on SIH
         assert 18 <= got.count("ALTITUDE") <= 22
         assert 9 <= got.count("SYS_STATUS") <= 11
         assert 1 <= got.count("HEARTBEAT") <= 3
@@ -61,7 +63,8 @@ async def test_set_message_interval(stub_and_gcs: tuple[Stub, Gcs]) -> None:
     await gcs.wait_type("SYS_STATUS", since=since)
     await gcs.wait_type("SYS_STATUS", since=gcs.mark())
     assert not any(m.get_type() == "LOCAL_POSITION_NED" for m in gcs.messages[since + 5 :])
-    assert (await gcs.command(511, 9999, 1000)).result == 3  # unknown message: UNSUPPORTED
+    assert (await gcs.command(511, 9999, 1000)).result == 4  # unknown message: FAILED
+    assert (await gcs.command(511, 0, 100_000)).result == 4  # HEARTBEAT's rate is fixed
 
 
 async def test_request_message(stub_and_gcs: tuple[Stub, Gcs]) -> None:
@@ -72,7 +75,7 @@ async def test_request_message(stub_and_gcs: tuple[Stub, Gcs]) -> None:
     assert ver.capabilities & 16  # PARAM_ENCODE_BYTEWISE, as PX4
     assert (await gcs.command(512, 49)).result == 0
     await gcs.wait_type("GPS_GLOBAL_ORIGIN", since=since)
-    assert (await gcs.command(512, 12345)).result == 3
+    assert (await gcs.command(512, 12345)).result == 2  # unknown message: DENIED
 
 
 async def test_timesync_answered(stub_and_gcs: tuple[Stub, Gcs]) -> None:
@@ -100,17 +103,39 @@ async def test_params_list_read_set(stub_and_gcs: tuple[Stub, Gcs]) -> None:
     pv = await gcs.wait_type("PARAM_VALUE", since=since)
     assert (pv.param_id, pv.param_value, pv.param_type) == ("MIS_TAKEOFF_ALT", 2.5, 9)
 
-    # INT32 is bytewise-encoded, as PX4 does
+    # INT32 is bytewise-encoded, as PX4 does; a change is echoed twice (the reply, then
+    # PX4's notice of a changed parameter), the same value again once
     four = struct.unpack("<f", struct.pack("<i", 4))[0]
-    since = gcs.mark()
-    gcs.send(mavlink.MAVLink_param_set_message(1, 1, b"COM_OBL_RC_ACT", four, 6))
-    pv = await gcs.wait_type("PARAM_VALUE", since=since)
-    assert struct.unpack("<i", struct.pack("<f", pv.param_value))[0] == 4
+    for echoes in (2, 1):
+        since = gcs.mark()
+        gcs.send(mavlink.MAVLink_param_set_message(1, 1, b"COM_OBL_RC_ACT", four, 6))
+        await gcs.wait_type("PARAM_VALUE", since=since)
+        await gcs.wait_type("HEARTBEAT", since=gcs.mark())  # the rest of the answer is in
+        values = [m for m in gcs.messages[since:] if m.get_type() == "PARAM_VALUE"]
+        assert len(values) == echoes
+        assert all(struct.unpack("<i", struct.pack("<f", v.param_value))[0] == 4 for v in values)
     assert stub.vehicles[0].params["COM_OBL_RC_ACT"] == 4
 
+    # the wrong type, or an unknown name: ignored without a word, as PX4 does
     since = gcs.mark()
+    gcs.send(mavlink.MAVLink_param_set_message(1, 1, b"COM_OBL_RC_ACT", 2.0, 9))
     gcs.send(mavlink.MAVLink_param_request_read_message(1, 1, b"NO_SUCH_PARAM", -1))
-    await gcs.wait_for(lambda m: m.get_type() == "STATUSTEXT" and "NO_SUCH" in m.text, since=since)
+    gcs.send(mavlink.MAVLink_param_set_message(1, 1, b"NO_SUCH_PARAM", 1.0, 9))
+    await gcs.wait_type("HEARTBEAT", since=since)
+    await gcs.wait_type("HEARTBEAT", since=gcs.mark())
+    assert not any(m.get_type() in ("PARAM_VALUE", "STATUSTEXT") for m in gcs.messages[since:])
+    assert stub.vehicles[0].params["COM_OBL_RC_ACT"] == 4
+
+
+async def test_param_outside_its_range_is_kept(stub_and_gcs: tuple[Stub, Gcs]) -> None:
+    """PX4 stores what PARAM_SET sends, its documented range notwithstanding (the paper
+    missions' MPC_ACC_HOR_MAX 50, range 2..15): the stub reads it back the same."""
+    stub, gcs = stub_and_gcs
+    since = gcs.mark()
+    gcs.send(mavlink.MAVLink_param_set_message(1, 1, b"MPC_ACC_HOR_MAX", 50.0, 9))
+    pv = await gcs.wait_type("PARAM_VALUE", since=since)
+    assert (pv.param_id, pv.param_value) == ("MPC_ACC_HOR_MAX", 50.0)
+    assert stub.vehicles[0].params["MPC_ACC_HOR_MAX"] == 50.0
 
 
 async def test_frames_are_consistent_across_vehicles(base_port: int) -> None:
