@@ -11,9 +11,10 @@ viewer and (with a log directory) for ``events.jsonl`` beside a ``flight.tlog`` 
 whole link traffic: see :data:`EVENT_KINDS`.
 
 Frames. A passive watcher cannot ask for HOME_POSITION or GPS_GLOBAL_ORIGIN. PX4 streams
-both on its own (GPS_GLOBAL_ORIGIN at 1 Hz, HOME_POSITION at 0.5 Hz, on its onboard and
-normal links alike, and the stub does the same), and :class:`FleetState` places a vehicle
-as soon as either has arrived. Until then its position is NaN, the law leaves it out, and
+HOME_POSITION on its own at 0.5 Hz, on its onboard and normal links alike, but
+GPS_GLOBAL_ORIGIN only when the origin changes (its 1 Hz stream sends nothing at rest,
+docs/px4-conformance.md; the stub does the same), and :class:`FleetState` places a
+vehicle as soon as either has arrived. Until then its position is NaN, the law leaves it out, and
 the snapshot lists it as ``dropped`` with the reason ``origin unknown``. Positions come
 from LOCAL_POSITION_NED, which PX4 sends at 30 Hz on its onboard link (14540 + i) but at
 only 1 Hz on a normal (ground-station, radio) link, and a passive watcher cannot raise it.

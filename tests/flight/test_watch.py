@@ -212,7 +212,8 @@ async def test_watch_follows_a_swarm_that_mavsdk_flies(
     for vid in ids:
         assert [e["state"] for e in seen.of("arming", vid)] == ["disarmed", "armed", "disarmed"]
         modes = [e["mode"] for e in seen.of("mode", vid)]
-        assert modes[0] == "AUTO.LOITER" and "AUTO.TAKEOFF" in modes and modes[-1] == "AUTO.LAND"
+        assert modes[0] == "AUTO.LOITER" and "AUTO.TAKEOFF" in modes
+        assert modes[-2:] == ["AUTO.LAND", "AUTO.LOITER"]  # PX4 holds again once disarmed
     assert outcome.heard == ids and outcome.leader_changes
 
 
