@@ -49,7 +49,10 @@ async def fly_a_mission(address: str) -> list[str]:
                 modes.append(mode.name)
                 if mode == FlightMode.HOLD and FlightMode.TAKEOFF.name in modes:
                     break  # the takeoff is done: PX4 holds at the takeoff altitude
-        assert (await telemetry.position()).relative_altitude_m > 1.5
+        # PX4 holds once within NAV_MC_ALT_RAD (0.8 m) of MIS_TAKEOFF_ALT (2.5 m); on SIH its
+        # estimate of the height above home is up to half a metre short of the stub's
+        assert await telemetry.in_air()
+        assert (await telemetry.position()).relative_altitude_m > 1.0
         await action.land()
         async with contextlib.aclosing(telemetry.subscribe_landed_state()) as landed:
             async for state in landed:

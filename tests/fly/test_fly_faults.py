@@ -220,7 +220,8 @@ def test_ctrl_c_mid_flight_lands_everyone_and_keeps_the_log(tmp_path: Path) -> N
     assert abort and abort[0]["action"] == "land"
     truth = json.loads((log / "stub_report.json").read_text())
     for v in truth["vehicles"]:
-        assert not v["armed"] and v["mode"] == "AUTO.LAND"
+        # landed and disarmed: PX4 returns to the last armable mode chosen, OFFBOARD
+        assert not v["armed"] and v["mode"] == "OFFBOARD"
         assert v["position"][2] == pytest.approx(0.0, abs=0.05)
     mlog = mavutil.mavlink_connection(str(log / "flight.tlog"))
     lands = 0
@@ -274,7 +275,9 @@ class CommandsInFormation(Recorder):
             self.task.add_done_callback(lambda t: self.answers.append(t.result()))
 
 
-@pytest.mark.parametrize(("action", "mode"), [("land", "AUTO.LAND"), ("hold", "AUTO.LOITER")])
+#: the mode each vehicle ends in: after landing and disarming PX4 returns to the last mode
+#: the user chose that allows arming (the controller's OFFBOARD); a hold stays in Hold
+@pytest.mark.parametrize(("action", "mode"), [("land", "OFFBOARD"), ("hold", "AUTO.LOITER")])
 async def test_operator_command_ends_the_flight_with_every_vehicle_in_it(
     tmp_path: Path, action: str, mode: str
 ) -> None:

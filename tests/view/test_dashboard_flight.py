@@ -56,7 +56,8 @@ async def test_an_operator_watches_the_flight_and_lands_it_from_the_page(
     assert not out.result.ok and out.result.reason == "operator: land all"
     assert out.stub_report is not None
     for v in out.stub_report["vehicles"]:
-        assert v["mode"] == "AUTO.LAND" and not v["armed"], v
+        # landed and disarmed: PX4 returns to the last armable mode chosen, OFFBOARD
+        assert v["mode"] == "OFFBOARD" and not v["armed"], v
         assert v["position"][2] == pytest.approx(0.0, abs=0.05)
     assert page.requests and all(own(dash, url) for url in page.requests), page.requests
     assert page.errors == []
