@@ -111,6 +111,12 @@ SETTLE = 3.0  # s after a mode change for the hover and the landed state to sett
 #: from 2.5 to 9 s after touchdown, its EKF's vertical speed settling (7.6 to 13.0 s over
 #: five runs): the stub and PX4 must both land within this
 LANDING_BAND = (5.0, 16.0)
+#: s from NAV_TAKEOFF until AUTO.LOITER: 5.6 to 7.6 s on PX4 over six runs (spool-up, the
+#: climb-rate ramp, then a climb its velocity loop follows late), 4 to 5.5 s on the stub
+TAKEOFF_BAND = (4.0, 9.5)
+#: m above home in the hover after the takeoff (MIS_TAKEOFF_ALT 2.5): PX4's estimate
+#: on SIH reads 1.8 to 3.6 m over six runs, the baro-aided altitude wandering
+HOVER_BAND = (1.7, 4.0)
 
 
 Value = str | int | float | bool | None | Measured | Said | tuple[Any, ...]
@@ -552,10 +558,10 @@ async def take_off(c: Client, out: Observations) -> None:
     )
     assert got is not None, "the takeoff did not end in AUTO.LOITER"
     out["modes during takeoff"] = modes_seen(c.since(start))
-    out["takeoff until AUTO.LOITER"] = Measured(round(got.t - t0, 2), 1.5, "s")
+    out["takeoff until AUTO.LOITER"] = Measured(round(got.t - t0, 2), 0.0, "s", TAKEOFF_BAND)
     await asyncio.sleep(SETTLE)  # the hover settles: an observation window
     out["landed states during takeoff"] = landed_from(c, start)
-    out["hover height above home"] = Measured(round(relative_alt(c), 2), 0.4, "m")
+    out["hover height above home"] = Measured(round(relative_alt(c), 2), 0.0, "m", HOVER_BAND)
     out["STATUSTEXT during takeoff"] = said(c, t0 + REPLY_WINDOW)
 
 
