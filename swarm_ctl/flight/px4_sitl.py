@@ -4,7 +4,10 @@ The backend beside :mod:`swarm_ctl.flight.embedded_stub` for ``fly --sitl px4``:
 a PX4 SITL bundle (``px4_sitl_sih.tar.gz``: PX4 built for SITL, ``bin/px4`` and ``etc/``) once
 into ``<log>/px4/dist``, runs instance i in ``<log>/px4/instance_i`` with its home at the
 vehicle's mission start position, and stops every instance at the end (SIGTERM, then
-SIGKILL), so their ULogs stay in the flight log (``<log>/px4/instance_i/log/``).
+SIGKILL), so their ULogs stay in the flight log (``<log>/px4/instance_i/log/``). The
+single-instance steps (:func:`unpack`, :func:`spawn`, :func:`wait_ready`, :func:`stop`)
+also serve the conformance suite and ``benchmarks/bench_px4.py``, which run one instance
+on whichever index :func:`instance_ports_free` finds free.
 """
 
 from __future__ import annotations

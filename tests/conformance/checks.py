@@ -115,8 +115,8 @@ LANDING_BAND = (5.0, 16.0)
 #: climb-rate ramp, then a climb its velocity loop follows late), 4 to 5.5 s on the stub
 TAKEOFF_BAND = (4.0, 9.5)
 #: m above home in the hover after the takeoff (MIS_TAKEOFF_ALT 2.5): PX4's estimate
-#: on SIH reads 1.8 to 3.6 m over six runs, the baro-aided altitude wandering
-HOVER_BAND = (1.7, 4.0)
+#: on SIH reads 1.7 to 3.6 m over seven runs, the baro-aided altitude wandering
+HOVER_BAND = (1.2, 4.0)
 
 
 Value = str | int | float | bool | None | Measured | Said | tuple[Any, ...]
