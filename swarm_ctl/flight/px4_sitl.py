@@ -33,6 +33,8 @@ MAX_VEHICLES = 10
 #: the UDP ports px4-rc.mavlink binds for instance i, each base + i: the API link (14580),
 #: the GCS link (18570), the payload and gimbal links (14280, 13030), SIH's display (19450)
 INSTANCE_BIND_BASES = (14580, 18570, 14280, 13030, 19450)
+#: where each PX4 SITL instance's server listens (platforms/posix): one PX4 per instance
+PX4_SOCKET_PREFIX = "/tmp/px4-sock-"
 READY_TIMEOUT = 30.0  # wall s for every instance's startup script
 STOP_GRACE = 10.0  # wall s between SIGTERM and SIGKILL
 _READY_LINE = b"Startup script returned successfully"
@@ -97,9 +99,25 @@ def unpack(bundle: Path, workdir: Path) -> Path:
     return dist
 
 
+def _server_running(index: int) -> bool:
+    """A PX4 already runs as instance ``index``: its server socket answers (PX4 refuses a
+    second one, "PX4 server already running for instance i"; a stale file does not answer)."""
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        sock.connect(f"{PX4_SOCKET_PREFIX}{index}")
+        return True
+    except OSError:
+        return False
+    finally:
+        sock.close()
+
+
 def instance_ports_free(index: int) -> bool:
-    """Whether instance ``index`` could start here now: the UDP ports PX4 binds for it
-    (:data:`INSTANCE_BIND_BASES`) and its API link's ground-station port are all free."""
+    """Whether instance ``index`` could start here now: no PX4 runs as that instance, and
+    the UDP ports PX4 binds for it (:data:`INSTANCE_BIND_BASES`) and its API link's
+    ground-station port are all free."""
+    if _server_running(index):
+        return False
     ports = [base + index for base in (*INSTANCE_BIND_BASES, SITL_BASE_PORT)]
     socks: list[socket.socket] = []
     try:
