@@ -539,7 +539,7 @@ async def request_message(c: Client) -> Observations:
         msgid = getattr(mavlink2, f"MAVLINK_MSG_ID_{name}")
         start = c.mark()
         out[name] = str(await c.command(cmd, msgid))
-        out[f"{name} arrived"] = any(r.kind == name for r in c.since(start))
+        out[f"{name} arrived"] = await c.wait_kind(name, 1.5, start) is not None
     out["unknown message 9999"] = str(await c.command(cmd, 9999))
     return out
 
@@ -670,14 +670,15 @@ async def offboard_on_ground(c: Client) -> Observations:
     await armable(c)
     c.setpoint()
     out["OFFBOARD after one setpoint"] = str(await c.set_mode(OFFBOARD))
-    out["arm at once"] = str(await c.arm())
+    c.setpoint()  # MAVSDK's offboard plugin keeps streaming; this is its last one
     t_last = time.monotonic()
+    out["arm at once"] = " + ".join((await c.arm()).acks)
     left = await c.heartbeat_where(lambda m: mode_name(m.custom_mode) != "OFFBOARD", 10.0)
     out["without setpoints, on the ground: fallback"] = (
         None if left is None else state_text(left.msg)
     )
     await asyncio.sleep(2.0)  # what the fallback mode says as it starts: an observation window
-    out["STATUSTEXT"] = said(c, t_last, ALTITUDE_TEXT_TOL)
+    out["STATUSTEXT from the arm on"] = said(c, t_last, ALTITUDE_TEXT_TOL)
     return out
 
 

@@ -28,7 +28,7 @@ HEARTBEAT_PERIOD = 1.0  # s, QGroundControl's and MAVSDK's GCS heartbeat
 #: MAVSDK's command timeout: what a ground station waits for an answer
 REPLY_WINDOW = 0.5
 ACK_WAIT = 2.0  # s a command waits for its first ACK (MAVSDK: 0.5 s, then retries)
-ACK_SETTLE = 0.25  # s after a late first ACK in which the rest of the reply comes
+ACK_SETTLE = 0.4  # s after an ACK in which the rest of the reply comes (PX4 under load)
 #: STATUSTEXTs that are no behaviour toward the ground station: PX4's logger names the
 #: ULog file it opened on arming (a new name every run; the stub keeps no ULog)
 IGNORED_TEXT_PREFIXES = ("[logger]",)
@@ -221,6 +221,16 @@ class Client(asyncio.DatagramProtocol):
     ) -> Received | None:
         return await self.wait(lambda r: r.kind == kind, timeout, since)
 
+    def realtime_factor(self) -> float:
+        """The vehicle's clock (ATTITUDE.time_boot_ms) against the wall clock over the
+        whole run: below 1 when the vehicle fell behind real time (PX4 on a loaded
+        machine), which every timing it showed then shares."""
+        stamps = [(r.t, r.msg.time_boot_ms) for r in self.received if r.kind == "ATTITUDE"]
+        if len(stamps) < 2 or stamps[-1][0] <= stamps[0][0]:
+            return math.nan
+        (w0, b0), (w1, b1) = stamps[0], stamps[-1]
+        return (b1 - b0) / 1000.0 / (w1 - w0)
+
     async def collect(self, seconds: float) -> list[Received]:
         """Everything that arrives in the next ``seconds``."""
         start = self.mark()
@@ -256,11 +266,18 @@ class Client(asyncio.DatagramProtocol):
         system, component = target if target is not None else (self.sysid, AUTOPILOT)
         start, t0 = self.mark(), time.monotonic()
         self.send(mavlink2.MAVLink_command_long_message(system, component, command, 0, *p))
-        first = await self.wait(
-            lambda r: r.kind == "COMMAND_ACK" and r.msg.command == command, ACK_WAIT, start
-        )
-        # the reply: what comes within the window, or shortly after a late first ACK
-        end = t0 + window if first is None else max(t0 + window, first.t + ACK_SETTLE)
+
+        def is_ack(r: Received) -> bool:
+            return r.kind == "COMMAND_ACK" and r.msg.command == command
+
+        # the reply: what comes within the window, and after each late ACK what comes
+        # within ACK_SETTLE of it (PX4 answers DO_SET_MODE twice)
+        end = t0 + window
+        last = await self.wait(is_ack, ACK_WAIT, start)
+        while last is not None:
+            end = max(end, last.t + ACK_SETTLE)
+            index = self.received.index(last) + 1
+            last = await self.wait(is_ack, max(0.0, end - time.monotonic()), index)
         await asyncio.sleep(max(0.0, end - time.monotonic()))
         acks = tuple(
             result_name(r.msg.result)

@@ -39,6 +39,11 @@ def markdown(rows: Sequence[Row], stub: TargetRun, px4: TargetRun, checks: Seque
         f"**{len(rows)} observations: {same} match, {explained} differ with an explanation, "
         f"{open_} differ unexplained.**\n"
     )
+    lines.append(
+        f"Real-time factor over the run (the vehicle's clock against the wall's): stub "
+        f"{stub.realtime_factor:.3f}, PX4 {px4.realtime_factor:.3f}. Below about 0.97 the "
+        "machine was too loaded for PX4's timings to mean much.\n"
+    )
     for run in (stub, px4):
         for name, error in run.errors.items():
             lines.append(f"- {run.name} did not finish *{name}*: {_cell(error)}")

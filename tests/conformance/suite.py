@@ -33,6 +33,7 @@ class TargetRun:
     observations: dict[str, Observations] = field(default_factory=dict)
     errors: dict[str, str] = field(default_factory=dict)
     seconds: dict[str, float] = field(default_factory=dict)
+    realtime_factor: float = float("nan")  # the vehicle's clock against the wall's
 
 
 async def run_target(target: Target, checks: Sequence[Check] = CHECKS) -> TargetRun:
@@ -63,6 +64,7 @@ async def run_target(target: Target, checks: Sequence[Check] = CHECKS) -> Target
             finally:
                 run.seconds[check.name] = time.monotonic() - t0
     finally:
+        run.realtime_factor = client.realtime_factor()
         client.close()
         await target.stop()
     return run

@@ -15,6 +15,7 @@ from tests.conformance.differences import EXPLAINED
 from tests.conformance.suite import TargetRun, compare
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
+MIN_REALTIME = 0.95  # PX4 SIH keeps 0.98 on this machine when it is not overloaded
 
 
 @pytest.mark.parametrize("target", TARGETS)
@@ -23,6 +24,13 @@ def test_every_check_ran(runs: dict[str, TargetRun], target: str) -> None:
     run = runs[target]
     assert run.errors == {}
     assert set(run.observations) == {c.name for c in CHECKS}
+
+
+@pytest.mark.parametrize("target", TARGETS)
+def test_target_kept_real_time(runs: dict[str, TargetRun], target: str) -> None:
+    """The vehicle's clock kept up with the wall's: the timings it showed are its own,
+    not the machine's load (a failure here explains the timing differences)."""
+    assert runs[target].realtime_factor >= MIN_REALTIME
 
 
 @pytest.mark.parametrize("check", [c.name for c in CHECKS])
