@@ -103,9 +103,10 @@ def said(c: Client, since: float, tol: float = 1.0) -> Said:
     return Said(tuple(x.text for x in c.texts_after(since)), tol)
 
 
-#: PX4's EKF altitude on SIH wanders by a metre or two on the ground and after a climb:
-#: the altitudes in its navigator's texts match within that
-ALTITUDE_TEXT_TOL = 2.0
+#: PX4's EKF altitude on SIH wanders by up to 3 m on the ground (the return altitude its
+#: navigator names for a vehicle at rest next to home read 489 to 491 m, home 488 m):
+#: the altitudes in its texts match within that
+ALTITUDE_TEXT_TOL = 3.5
 SETTLE = 3.0  # s after a mode change for the hover and the landed state to settle
 #: s from NAV_LAND at the 2.5 m hover until ON_GROUND. PX4's land detector on SIH takes
 #: from 2.5 to 9 s after touchdown, its EKF's vertical speed settling (7.6 to 13.0 s over
@@ -114,9 +115,11 @@ LANDING_BAND = (5.0, 16.0)
 #: s from NAV_TAKEOFF until AUTO.LOITER: 5.6 to 7.6 s on PX4 over six runs (spool-up, the
 #: climb-rate ramp, then a climb its velocity loop follows late), 4 to 5.5 s on the stub
 TAKEOFF_BAND = (4.0, 9.5)
-#: m above home in the hover after the takeoff (MIS_TAKEOFF_ALT 2.5): PX4's estimate
-#: on SIH reads 1.7 to 3.6 m over seven runs, the baro-aided altitude wandering
-HOVER_BAND = (1.2, 4.0)
+#: m climbed, in the vehicle's own local frame, from the ground to the hover after the
+#: takeoff (MIS_TAKEOFF_ALT 2.5 m). PX4's height above home (GLOBAL_POSITION_INT) is no
+#: use here: on SIH it read 1.2 to 3.6 m over eight runs, its home altitude taken from an
+#: estimate that wanders
+CLIMB_TOL = 0.5
 
 
 Value = str | int | float | bool | None | Measured | Said | tuple[Any, ...]
@@ -243,12 +246,11 @@ def landed_from(c: Client, start: int) -> tuple[str, ...]:
     return distinct(states[max(before - 1, 0) :])
 
 
-def relative_alt(c: Client) -> float:
-    """The last GLOBAL_POSITION_INT's height above home, m."""
-    for r in reversed(c.received):
-        if r.kind == "GLOBAL_POSITION_INT":
-            return float(r.msg.relative_alt) / 1000.0
-    return NAN
+async def local_z(c: Client, seconds: float = 1.0) -> float:
+    """The vehicle's local z (NED, m), averaged over LOCAL_POSITION_NED for ``seconds``."""
+    zs = [r.msg.z for r in await c.collect(seconds) if r.kind == "LOCAL_POSITION_NED"]
+    assert zs, "no LOCAL_POSITION_NED from the vehicle"
+    return float(sum(zs) / len(zs))
 
 
 # ---------------------------------------------------------------------- checks
@@ -547,6 +549,7 @@ async def request_message(c: Client) -> Observations:
 async def take_off(c: Client, out: Observations) -> None:
     """Arm and NAV_TAKEOFF with MAVSDK's parameters; what happens until AUTO.LOITER."""
     await armable(c)
+    ground_z = await local_z(c)
     out["arm"] = str(await c.arm())
     start, t0 = c.mark(), time.monotonic()
     reply = await c.command(mavlink2.MAV_CMD_NAV_TAKEOFF, NAN, 0, 0, NAN, NAN, NAN, NAN)
@@ -561,7 +564,8 @@ async def take_off(c: Client, out: Observations) -> None:
     out["takeoff until AUTO.LOITER"] = Measured(round(got.t - t0, 2), 0.0, "s", TAKEOFF_BAND)
     await asyncio.sleep(SETTLE)  # the hover settles: an observation window
     out["landed states during takeoff"] = landed_from(c, start)
-    out["hover height above home"] = Measured(round(relative_alt(c), 2), 0.0, "m", HOVER_BAND)
+    climb = ground_z - await local_z(c)
+    out["climb from the ground to the hover"] = Measured(round(climb, 2), CLIMB_TOL, "m")
     out["STATUSTEXT during takeoff"] = said(c, t0 + REPLY_WINDOW)
 
 
