@@ -646,23 +646,24 @@ async def offboard_loss(c: Client, out: Observations, label: str) -> None:
     out[f"{label}: fallback"] = state_text(left.msg)
     delay = switch_time(c, t_last, left) - t_last
     out[f"{label}: left OFFBOARD after the last setpoint"] = Measured(round(delay, 2), 0.3, "s")
-    await asyncio.sleep(2.0)  # what the fallback mode says as it starts: an observation window
-    out[f"{label}: STATUSTEXT"] = said(c, t_last, ALTITUDE_TEXT_TOL)
+    down = await until_disarmed(c, 90.0)  # the fallback mode lands the vehicle
+    assert down is not None, "the fallback did not land and disarm the vehicle"
+    out[f"{label}: STATUSTEXT until disarmed"] = said(c, t_last, ALTITUDE_TEXT_TOL)
+    out[f"{label}: state when disarmed"] = state_text(down.msg)
 
 
 async def offboard(c: Client) -> Observations:
     """OFFBOARD in the air: entry with a setpoint stream, the fallback when the stream
-    stops (COM_OF_LOSS_T, then COM_OBL_RC_ACT, no RC): the default, then Land (4)."""
+    stops (COM_OF_LOSS_T, then COM_OBL_RC_ACT, no RC) and what it does until the vehicle
+    is down and disarmed: the default (position mode, so Return without RC), then Land."""
     out: Observations = {}
     default = await c.param_value("COM_OBL_RC_ACT")
     await take_off(c, {})
     await offboard_loss(c, out, "COM_OBL_RC_ACT default")
     await c.set_mode(AUTO, LOITER)
     await c.param_set("COM_OBL_RC_ACT", 4, INT32)
+    await take_off(c, {})
     await offboard_loss(c, out, "COM_OBL_RC_ACT 4")
-    got = await until_disarmed(c, 60.0)
-    assert got is not None, "the vehicle did not land and disarm"
-    out["COM_OBL_RC_ACT 4: state when disarmed"] = state_text(got.msg)
     await c.param_set("COM_OBL_RC_ACT", default if default is not None else 0, INT32)
     return out
 
@@ -729,7 +730,7 @@ CHECKS: tuple[Check, ...] = (
     Check("SET_MESSAGE_INTERVAL", message_interval),
     Check("REQUEST_MESSAGE", request_message),
     Check("takeoff and land", takeoff_and_land, 150.0),
-    Check("offboard", offboard, 150.0),
+    Check("offboard", offboard, 200.0),
     Check("offboard on the ground", offboard_on_ground),
     Check("auto-disarm", preflight_disarm),
 )
