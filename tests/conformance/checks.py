@@ -687,17 +687,30 @@ async def offboard_on_ground(c: Client) -> Observations:
     return out
 
 
+SPURIOUS_CLIMB = 0.3  # m: a "Takeoff detected" with less climb than this was not one
+
+
 async def preflight_disarm(c: Client) -> Observations:
-    """Armed on the ground and left alone: PX4 disarms after COM_DISARM_PRFLT (10 s)."""
-    out: Observations = {}
-    await armable(c)
-    t0 = time.monotonic()
-    out["arm"] = str(await c.arm())
-    got = await until_disarmed(c, 30.0)
-    out["disarmed by itself after"] = (
-        None if got is None else Measured(round(got.t - t0, 1), 1.5, "s")
-    )
-    out["STATUSTEXT"] = said(c, t0 + REPLY_WINDOW)
+    """Armed on the ground and left alone: PX4 disarms after COM_DISARM_PRFLT (10 s).
+    PX4 on SIH now and then detects a takeoff that never happened (its estimate's vertical
+    speed wandering at rest) and then disarms "by landing": that attempt is repeated."""
+    for _ in range(2):
+        out: Observations = {}
+        await armable(c)
+        ground_z = await local_z(c)
+        start, t0 = c.mark(), time.monotonic()
+        out["arm"] = str(await c.arm())
+        got = await until_disarmed(c, 30.0)
+        out["disarmed by itself after"] = (
+            None if got is None else Measured(round(got.t - t0, 1), 1.5, "s")
+        )
+        out["STATUSTEXT"] = said(c, t0 + REPLY_WINDOW)
+        zs = [r.msg.z for r in c.since(start) if r.kind == "LOCAL_POSITION_NED"]
+        climbed = max((ground_z - z for z in zs), default=0.0)
+        spurious = "Takeoff detected" in said(c, t0).texts and climbed < SPURIOUS_CLIMB
+        if not spurious:
+            break
+        await rest(c)
     return out
 
 
