@@ -47,7 +47,7 @@ async def test_heartbeat_base_mode_follows_the_control_flags(
     attitude (STABILIZE) but are not GUIDED, ACRO holds rates only, OFFBOARD holds the
     attitude once a setpoint has arrived; a disarmed vehicle that cannot arm in its mode
     reports UNINIT."""
-    _stub, gcs = stub_and_gcs
+    stub, gcs = stub_and_gcs
     expected = {Mode.POSCTL: 81, Mode.ALTCTL: 81, Mode.STABILIZED: 81, Mode.ACRO: 65}
     for mode, base in expected.items():
         assert await set_mode(gcs, mode) == ACCEPTED  # disarmed: any mode (no RC here)
@@ -56,9 +56,16 @@ async def test_heartbeat_base_mode_follows_the_control_flags(
     assert await set_mode(gcs, Mode.OFFBOARD) == ACCEPTED
     hb = await gcs.heartbeat_from_vehicle(lambda m: mode_of(m) == Mode.OFFBOARD)
     assert hb.base_mode == 1
-    gcs.setpoint(VEL_MASK)
-    hb = await gcs.heartbeat_from_vehicle(lambda m: m.base_mode == 17 and m.system_status == 3)
-    assert mode_of(hb) == Mode.OFFBOARD
+    since = gcs.mark()
+
+    def armable_offboard() -> bool:  # attitude control, and armable while setpoints come
+        return any(
+            m.get_type() == "HEARTBEAT" and (m.base_mode, m.system_status) == (17, 3)
+            for m in gcs.messages[since:]
+        )
+
+    await stream_until(gcs, lambda: gcs.setpoint(VEL_MASK), armable_offboard)
+    assert stub.vehicles[0].mode == Mode.OFFBOARD
 
 
 async def test_arm_refused_without_gcs_heartbeat(base_port: int) -> None:

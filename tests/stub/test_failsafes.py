@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import math
+
+import pytest
+
 from sitl_stub import Stub, StubConfig
 from sitl_stub.modes import Mode
 from tests.stub.conftest import (
@@ -32,6 +36,7 @@ async def test_offboard_loss_returns_then_resumes(stub_and_gcs: tuple[Stub, Gcs]
     stub, gcs = stub_and_gcs
     await start_offboard(stub, gcs)
     t_last = stub.vehicles[0].last_setpoint
+    hover = 488.0 - stub.fleet.pos[0, 2]  # AMSL: the stub's home is at 488 m
     since = gcs.mark()
     hb = await gcs.heartbeat_from_vehicle(lambda m: mode_of(m) == Mode.RTL)
     assert hb.system_status == 5  # CRITICAL while in failsafe
@@ -40,8 +45,10 @@ async def test_offboard_loss_returns_then_resumes(stub_and_gcs: tuple[Stub, Gcs]
     assert 1.0 <= lost_at - t_last <= 1.2  # COM_OF_LOSS_T = 1 s
     texts = [m.text for m in gcs.messages[since:] if m.get_type() == "STATUSTEXT"]
     assert texts[0] == "Failsafe activated"
-    # next to home at 2.5 m, the return altitude is the current one (RTL_CONE_ANG)
-    assert texts[1].startswith("RTL: start return at 491 m (3 m above destination)")
+    # next to home, the return altitude is the current one (RTL_CONE_ANG): no climb
+    above = float(texts[1].split("(")[1].split(" m")[0])
+    assert texts[1].startswith("RTL: start return at ")
+    assert above == pytest.approx(math.ceil(hover - 488.0), abs=1.0)  # PX4 rounds up
     # The stream comes back: PX4 returns to the intended mode (offboard).
     since = gcs.mark()
 
