@@ -372,8 +372,14 @@ class Stub:
                     continue
                 if action.name in EVERY_LINK:
                     on = every
+                parts = (
+                    self.encoder.text_parts(i, action.fields)
+                    if action.name == "STATUSTEXT"
+                    else [action.fields]
+                )
                 for link in on:
-                    frames[link].append(self.encoder.frame(i, action.name, action.fields, link))
+                    for part in parts:
+                        frames[link].append(self.encoder.frame(i, action.name, part, link))
             elif isinstance(action, SetInterval):
                 for link in on:
                     self.schedulers[link].set_interval(
