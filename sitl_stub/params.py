@@ -34,7 +34,7 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("COM_DISARM_LAND", REAL32, 2.0, "auto-disarm after landing, s"),
     ParamSpec("COM_DISARM_PRFLT", REAL32, 10.0, "auto-disarm after arming without takeoff, s"),
     ParamSpec("COM_DL_LOSS_T", INT32, 10, "GCS heartbeat timeout, s"),
-    ParamSpec("COM_RC_LOSS_T", REAL32, 0.5, "manual control timeout, s"),
+    ParamSpec("COM_RC_LOSS_T", REAL32, 1.0, "manual control timeout, s"),
     ParamSpec(
         "NAV_DLL_ACT",
         INT32,

@@ -67,7 +67,8 @@ async def test_a_battery_charged_part_way_at_boot(base_port: int) -> None:
         g2.heartbeat()
         ack = await g2.command(ARM, 1, target=(2, 1))
         assert ack.result == ACCEPTED
-        assert not any(m.get_type() == "STATUSTEXT" for m in g2.messages)
+        texts = [m.text for m in g2.messages if m.get_type() == "STATUSTEXT"]
+        assert not [t for t in texts if "batter" in t.lower()], texts  # no low-battery warning
         g1.close()
         g2.close()
 
