@@ -4,7 +4,9 @@ Positions are compared in the mission frame, through :class:`~sitl_stub.geo.Miss
 (the vehicles' local frames are not parallel). A pair of vehicles collides while its 3-D
 distance is below the safety radius; a vehicle and an obstacle (a column or wall of
 unlimited height) while their horizontal distance is. Each contact is recorded once, from
-start to end, with the closest distance reached.
+start to end, with the closest distance reached. Beside the contacts, the closest two
+vehicles ever came while both were airborne (above :data:`AIRBORNE_UP`), so a report
+says how near a flight came to a contact, not only whether it had one.
 """
 
 from __future__ import annotations
@@ -18,6 +20,10 @@ from .geo import MissionFrame
 from .mission_file import Circle, Obstacle, Polyline
 
 BRUTE_FORCE_MAX = 256
+
+#: Height (m, mission frame) above which a vehicle counts as airborne for the closest
+#: pair: vehicles parked side by side before take-off are no near miss.
+AIRBORNE_UP = 1.0
 
 
 @dataclass
@@ -77,6 +83,27 @@ class CollisionMonitor:
         self.obstacles = obstacles
         self.active: dict[tuple[str, int, int], Contact] = {}
         self.contacts: list[Contact] = []
+        #: The closest airborne pair so far: (distance, sysid a, sysid b, time).
+        self.closest: tuple[float, int, int, float] | None = None
+
+    def closest_dict(self) -> dict[str, object] | None:
+        """The closest airborne pair, for the report (None: never two in the air)."""
+        if self.closest is None:
+            return None
+        distance, a, b, t = self.closest
+        return {"a": a, "b": b, "t": round(t, 3), "distance": round(distance, 3)}
+
+    def _update_closest(self, now: float, positions: np.ndarray) -> None:
+        """Each airborne vehicle's nearest airborne neighbour; keep the closest ever."""
+        up = np.flatnonzero(positions[:, 2] > AIRBORNE_UP)
+        if up.size < 2:
+            return
+        distance, nearest = cKDTree(positions[up]).query(positions[up], k=2)
+        k = int(np.argmin(distance[:, 1]))
+        best = float(distance[k, 1])
+        if self.closest is None or best < self.closest[0]:
+            a, b = sorted((self.sysids[up[k]], self.sysids[up[nearest[k, 1]]]))
+            self.closest = (best, a, b, now)
 
     def world(self, local_ned: np.ndarray) -> np.ndarray:
         """Mission-frame (east, north, up) of local NED positions (N, 3)."""
@@ -102,6 +129,7 @@ class CollisionMonitor:
     def check(self, now: float, local_ned: np.ndarray) -> None:
         """Update contacts for the positions at time ``now``."""
         positions = self.world(local_ned)
+        self._update_closest(now, positions)
         seen: dict[tuple[str, int, int], float] = {}
         for a, b, distance in self._pairs(positions):
             seen[("vehicle", self.sysids[a], self.sysids[b])] = distance

@@ -21,6 +21,8 @@ Schema (distances in metres, times in simulated seconds)::
       log [{t, event}]                    modes, arming, failsafes, faults
     collisions[]: {kind "vehicle"|"obstacle", a sysid, b sysid|obstacle index,
                    t_start, t_end (null while in contact), min_distance}
+    closest_pair {a, b, t, distance}      the closest two vehicles came while both were
+                                          airborne (3-D; null: never two in the air)
     datagrams {in, out, messages_out, dropped_by_fault, acks_dropped_by_fault,
                handler_errors, rejected_unsigned_or_bad_signature, last_error}   both links together
     exit                                  why the stub stopped (the CLI's report only)
@@ -47,6 +49,7 @@ def truth(stub: Stub) -> dict[str, Any]:
         "safety_radius": stub.collisions.radius,
         "vehicles": vehicles(stub),
         "collisions": [contact.as_dict() for contact in stub.collisions.contacts],
+        "closest_pair": stub.collisions.closest_dict(),
         "datagrams": datagrams(stub.links.traffic, stub.link_faults),
     }
 

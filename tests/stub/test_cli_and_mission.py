@@ -88,7 +88,7 @@ def test_collision_monitor_pairs_and_obstacles() -> None:
     )
     pos = np.zeros((3, 3))  # local NED, each at its own start
     mon.check(0.0, pos)
-    assert mon.contacts == []
+    assert mon.contacts == [] and mon.closest_dict() is None  # parked: nobody airborne
     pos[0] = (0.0, 5.0, -5.0)  # vehicle 1: 5 m east, 5 m up: 5 m from vehicle 2
     pos[1] = (0.0, 0.0, -5.0)
     mon.check(1.0, pos)
@@ -104,6 +104,8 @@ def test_collision_monitor_pairs_and_obstacles() -> None:
     pair = kinds[("vehicle", 1, 2)]
     assert (pair.t_start, pair.t_end) == (2.0, 3.0)
     assert pair.min_distance == pytest.approx(1.5)
+    # the closest airborne pair: 1 and 2 at t=2 (3 is on the ground beside the circle)
+    assert mon.closest_dict() == {"a": 1, "b": 2, "t": 2.0, "distance": 1.5}
     pos[0] = (19.5, 5.0, -3.0)  # 0.5 m south of the wall at y = 20
     mon.check(4.0, pos)
     assert ("obstacle", 1, 1) in {(c.kind, c.a, c.b) for c in mon.contacts}
