@@ -24,6 +24,7 @@ from swarm_ctl.flight.sequence import Flight
 from swarm_ctl.record.trajectory import read_trajectory
 from swarm_ctl.view.snapshot import SwarmSnapshot
 from tests.fly.conftest import ROOT, Recorder, fly_file, lean, next_base
+from tests.fly.fault_scenarios import SCENARIOS
 
 DEFAULT = ROOT / "missions" / "line_formation.yaml"
 D = 10.0  # the default mission's spacing
@@ -42,8 +43,10 @@ def assert_all_down(outcome: FlyOutcome, except_ids: tuple[int, ...] = ()) -> No
 
 
 async def test_follower_killed_mid_flight(tmp_path: Path) -> None:
+    scenario = SCENARIOS["follower-killed"]  # docs/fault-table.md's row
+    assert scenario.stub_args == ("--kill=4@30",)
     path = lean(DEFAULT, tmp_path / "m.yaml")
-    out = await fly_file(path, tmp_path / "log", stub_args=["--kill=4@30"])
+    out = await fly_file(path, tmp_path / "log", scenario.speed, list(scenario.stub_args))
     assert out.result.ok, out.result.reason
     assert drops(out) == {4: "silent"}
     assert out.result.leader_changes[0]["new"] == 1 and len(out.result.leader_changes) == 1
@@ -52,7 +55,7 @@ async def test_follower_killed_mid_flight(tmp_path: Path) -> None:
     assert out.stub_report is not None and out.stub_report["collisions"] == []
     assert_all_down(out, except_ids=(4,))
     # vehicle 4 is still up there somewhere, flying its failsafes: not a success
-    assert out.verdict.code is Exit.LOST
+    assert out.verdict.code is Exit.LOST is scenario.expected
     assert out.verdict.reasons() == "vehicle 4 is silent at the end: not known landed"
     # metrics.json judges the formation by the four still in it, vehicle 4 apart
     metrics = json.loads((tmp_path / "log" / "metrics.json").read_text())
@@ -85,8 +88,10 @@ async def test_follower_killed_mid_flight(tmp_path: Path) -> None:
     ),
 )
 async def test_leader_killed_triggers_reelection(tmp_path: Path) -> None:
+    scenario = SCENARIOS["leader-killed"]  # docs/fault-table.md's row
+    assert scenario.stub_args == ("--kill=1@30",) and scenario.known_failure
     path = lean(DEFAULT, tmp_path / "m.yaml")
-    out = await fly_file(path, tmp_path / "log", stub_args=["--kill=1@30"])
+    out = await fly_file(path, tmp_path / "log", scenario.speed, list(scenario.stub_args))
     assert out.result.ok, out.result.reason
     assert drops(out) == {1: "silent"}
     changes = out.result.leader_changes
@@ -94,7 +99,7 @@ async def test_leader_killed_triggers_reelection(tmp_path: Path) -> None:
     assert changes[1]["old"] == 1 and changes[1]["new"] in (2, 3, 4, 5)
     assert out.result.arrived and out.result.final_formation_error < 0.2 * D
     assert_all_down(out, except_ids=(1,))
-    assert out.verdict.code is Exit.LOST
+    assert out.verdict.code is Exit.LOST is scenario.expected
     events = (tmp_path / "log" / "events.jsonl").read_text()
     assert '"kind":"leader_change"' in events and '"reason":"broken"' in events
 
@@ -116,9 +121,10 @@ async def test_battery_failure_in_flight(
     BATTERY_STATUS reaches us before the 1 Hz HEARTBEAT with the new mode (as it can
     with real PX4 too), we command the landing ourselves first. Either way the vehicle
     must end in AUTO.LAND and on the ground."""
+    scenario = SCENARIOS["follower-battery"]  # docs/fault-table.md's row (PX4's default 0)
     path = lean(DEFAULT, tmp_path / "m.yaml")
-    args = ["--battery-fail=3@30", f"--param=COM_LOW_BAT_ACT={bat_act}"]
-    out = await fly_file(path, tmp_path / "log", stub_args=args)
+    args = [*scenario.stub_args, f"--param=COM_LOW_BAT_ACT={bat_act}"]
+    out = await fly_file(path, tmp_path / "log", scenario.speed, args)
     assert out.result.ok, out.result.reason
     assert list(drops(out)) == [3] and drops(out)[3] in expected
     assert out.stub_report is not None
@@ -126,7 +132,7 @@ async def test_battery_failure_in_flight(
     assert any("AUTO.LAND" in e["event"] for e in v3["log"]), v3["log"]
     assert_all_down(out)
     # dropped but landed and disarmed: the flight still succeeded, and says who
-    assert out.verdict.code is Exit.OK, out.verdict.reasons()
+    assert out.verdict.code is Exit.OK is scenario.expected, out.verdict.reasons()
     assert f"vehicle 3 left the formation ({drops(out)[3]})" in out.verdict.summary
 
 

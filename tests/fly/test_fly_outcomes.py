@@ -19,6 +19,7 @@ import pytest
 from swarm_ctl.flight.outcome import Exit
 from swarm_ctl.view.snapshot import SwarmSnapshot
 from tests.fly.conftest import ROOT, Recorder, fly_file, lean, next_base, variant
+from tests.fly.fault_scenarios import SCENARIOS
 from tests.stub.test_exits import gone, wait_gone
 
 DEFAULT = ROOT / "missions" / "line_formation.yaml"
@@ -115,10 +116,14 @@ async def test_an_unacknowledged_mode_change_and_arm_are_read_back_and_used(
     Its HEARTBEAT shows it armed in OFFBOARD: it flies with the others, the log says
     why, and it ends landed and disarmed like them. (At 2x: the ACK timeouts are wall
     seconds, and at 5x four of them outlast PX4's 10 s preflight auto-disarm.)"""
+    scenario = SCENARIOS["acks-lost"]  # docs/fault-table.md's row
+    assert scenario.stub_args == (
+        "--drop-ack=3:DO_SET_MODE@0",
+        "--drop-ack=3:COMPONENT_ARM_DISARM@0",
+    )
     path = lean(DEFAULT, tmp_path / "m.yaml")
-    lost = ["--drop-ack=3:DO_SET_MODE@0", "--drop-ack=3:COMPONENT_ARM_DISARM@0"]
-    out = await fly_file(path, tmp_path / "log", speed=2.0, stub_args=lost)
-    assert out.verdict.code is Exit.OK, out.verdict.reasons()
+    out = await fly_file(path, tmp_path / "log", scenario.speed, list(scenario.stub_args))
+    assert out.verdict.code is Exit.OK is scenario.expected, out.verdict.reasons()
     assert 3 in out.result.took_off and out.result.end_states[3] == "landed"
     notes = [e["message"] for e in events(tmp_path / "log") if e["kind"] == "info"]
     assert "vehicle 3: set mode not acknowledged, but it reports OFFBOARD: going on" in notes
