@@ -17,7 +17,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.mavlink import commands as cmd
-from swarm_ctl.mavlink import param_protocol, px4_modes
+from swarm_ctl.mavlink import param_protocol, px4_modes, retry
 from swarm_ctl.mavlink.swarm import Swarm
 
 POLL = 0.05  # vehicle seconds between looks at the telemetry
@@ -124,6 +124,7 @@ async def request_rates(swarm: Swarm, i: int, rates: dict[str, float]) -> None:
                 swarm.clock,
                 mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL,
                 (float(msgid), interval),
+                retries=retry.SETUP_COMMAND_TRIES - 1,  # nothing armed yet: no hurry
             )
         except cmd.CommandError as exc:
             raise BringUpError(

@@ -313,23 +313,36 @@ class Flight:
     async def _arm(self) -> None:
         self._set_phase(Phase.ARM)
         rows = [int(i) for i in np.flatnonzero(self.ready)]
-
-        async def arm(i: int) -> None:
-            try:
-                await bringup.offboard_and_arm(self.swarm, i, self._note)
-            except bringup.BringUpError as exc:
-                if exc.armed:  # it armed and could not be disarmed: ours to land
-                    self.armed_by_us[i] = True
-                raise
-            self.flying[i] = self.armed_by_us[i] = True
-
-        failures = await actions.gather_rows(rows, arm)
+        failures = await actions.gather_rows(rows, self._arm_row)
+        failures |= await self._rearm_auto_disarmed()
         self._exclude(failures)
         self._require(int(self.flying.sum()), "armed", failures)
         self.active = self.flying.copy()
         self.logged = self.flying.copy()
         self.hold_xy = self.fleet.pos.copy()
         self.v_cmd[:] = 0.0
+
+    async def _arm_row(self, i: int) -> None:
+        try:
+            await bringup.offboard_and_arm(self.swarm, i, self._note)
+        except bringup.BringUpError as exc:
+            if exc.armed:  # it armed and could not be disarmed: ours to land
+                self.armed_by_us[i] = True
+            raise
+        self.flying[i] = self.armed_by_us[i] = True
+
+    async def _rearm_auto_disarmed(self) -> dict[int, BaseException]:
+        """PX4 disarms a vehicle that has not taken off within COM_DISARM_PRFLT of arming
+        (commander's auto-disarm, 10 s by default): while a lossy link's retries kept
+        another vehicle's ARM going, the first ones can be disarmed on the ground again.
+        Arm those once more (the others are already counting); one still disarmed stays
+        on the ground, never counted as flying, nor as fallen when the climb starts."""
+        down = [int(i) for i in np.flatnonzero(self.flying & ~self.fleet.armed)]
+        for i in down:
+            self.flying[i] = self.armed_by_us[i] = False
+            self._note(f"vehicle {self.swarm.vehicle_ids[i]}: disarmed by PX4 on the ground "
+                       "before the climb (COM_DISARM_PRFLT): arming it again")  # fmt: skip
+        return await actions.gather_rows(down, self._arm_row) if down else {}
 
     # -- airborne phases ------------------------------------------------------------------
 
