@@ -7,10 +7,10 @@ default) fail 4.7 % of exchanges, and a nine-vehicle bring-up of ~30 exchanges t
 almost always leaves a vehicle on the ground.
 
 Parameters and stream rates are set before anything arms, so they can afford many tries
-(eight fail 1 in 3,500). Commands cannot: while one vehicle's ARM is retried the others stand armed on
-the ground, and PX4 disarms a vehicle that has not taken off within COM_DISARM_PRFLT
-(10 s). Four tries of 0.5 s (1.7 % lost at 20 % loss) keep a whole bring-up, with the
-read-back of an unacknowledged ARM, inside that.
+(eight fail 1 in 3,500). The mode change and ARM cannot: while one vehicle's ARM is
+retried the others stand armed on the ground, and PX4 disarms a vehicle that has not
+taken off within COM_DISARM_PRFLT (10 s). Four tries of 0.5 s (1.7 % lost at 20 %
+loss) keep a whole bring-up, with the read-back of an unacknowledged ARM, inside that.
 """
 
 from __future__ import annotations
