@@ -28,7 +28,7 @@ from tests.fly.conftest import fly_file, lean
 from tests.fly.fault_scenarios import MISSION, SCENARIOS, TABLE, Scenario
 
 HEADER = (
-    "| scenario | flags | promised | measured | formed (s) | closest pair, truth (m) "
+    "| scenario | flags | promised | measured | took off | formed (s) | closest pair, truth (m) "
     "| closest pair, telemetry (m) | contacts | failsafes (stub) | leader changes | drops "
     "| wall (s) |"
 )
@@ -81,6 +81,7 @@ def row(scenario: Scenario, out: FlyOutcome, wall: float) -> str:
         f"`{scenario.flags}`",
         code(scenario.expected),
         measured,
+        f"{len(out.result.took_off)} of {len(report['vehicles'])}",
         "not formed" if formed is None else f"{formed:.1f}",
         closest,
         "-" if telemetry is None else f"{telemetry:.2f}",
@@ -118,7 +119,9 @@ def document(rows: list[str], machine: str) -> str:
         "",
         f"Measured on: {machine}.",
         "",
-        'Columns: *promised* and *measured* exit codes (README, "Exit codes"); *formed*:',
+        'Columns: *promised* and *measured* exit codes (README, "Exit codes"); *took off*:',
+        "vehicles armed and flown of those the flight had (one left on the ground is named",
+        "in `events.jsonl`, `refusal`); *formed*:",
         "vehicle seconds from the start of the formation phase to the formation within",
         "tolerance (`metrics.json` `time_to_formation`); *closest pair, truth*: the closest",
         "two vehicles came while both airborne, 3-D, in the stub's ground truth",
