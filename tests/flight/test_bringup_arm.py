@@ -79,7 +79,7 @@ async def test_an_arm_never_confirmed_is_undone_and_seen_undone(
     assert seen == ["arm"] * tries + ["disarm"]  # every try of ARM, one DISARM answered
     assert not stub.vehicles[0].armed
     log = [entry.event for entry in stub.vehicles[0].log]
-    assert any(e.startswith("armed") for e in log) and "disarmed (command)" in log
+    assert any(e.startswith("armed") for e in log) and "disarmed (external command)" in log
     assert notes == [
         "vehicle 7: disarmed again on the ground: its ARM was not acknowledged",
     ]
