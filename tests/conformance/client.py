@@ -31,7 +31,10 @@ ACK_WAIT = 2.0  # s a command waits for its first ACK (MAVSDK: 0.5 s, then retri
 ACK_SETTLE = 0.4  # s after an ACK in which the rest of the reply comes (PX4 under load)
 #: STATUSTEXTs that are no behaviour toward the ground station: PX4's logger names the
 #: ULog file it opened on arming (a new name every run; the stub keeps no ULog)
-IGNORED_TEXT_PREFIXES = ("[logger]",)
+#: Texts that answer nothing: PX4's log file name, and what PX4 SIH says by itself while
+#: its estimator settles after boot, whenever its health checks run (the stub models
+#: neither).
+IGNORED_TEXT_PREFIXES = ("[logger]", "Preflight Fail: heading estimate not stable")
 
 PREARM_BIT = mavlink2.MAV_SYS_STATUS_PREARM_CHECK
 ARMED_FLAG = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
