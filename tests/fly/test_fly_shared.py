@@ -90,7 +90,7 @@ def test_five_vehicles_on_one_port_fly_the_mission(shared_flight: tuple) -> None
     assert [v["sysid"] for v in truth["vehicles"]] == [1, 2, 3, 4, 5]
     for v in truth["vehicles"]:
         assert v["target_port"] == port and v["partner"][1] == port  # one port both ways
-        assert not v["armed"] and v["mode"] == "AUTO.LAND", v
+        assert not v["armed"] and v["mode"] == "OFFBOARD", v  # PX4: the last armable mode
         assert v["position"][2] == pytest.approx(0.0, abs=0.05)
 
 
