@@ -148,6 +148,25 @@ def _simulator_links(mission: Mission, opts: FlyOptions, px4: Px4Sitl | None) ->
     return px4_links(mission) if px4 is not None else _links(mission, opts.base_port)
 
 
+def _swarm(
+    mission: Mission, links: list[Link], opts: FlyOptions, log: FlightLog, expected: Expected | None
+) -> Swarm:
+    """The mission's swarm on ``links``, its clock starting at the rate expected (it moves
+    to the one measured), every packet tapped into the log; the same for fly and check."""
+    clock = VehicleClock(expected.rate if expected is not None else 1.0)
+    return Swarm(
+        mission.vehicle_ids(),
+        mission.system_ids(),
+        links,
+        (mission.home.lat, mission.home.lon, mission.home.alt),
+        clock,
+        mission.flight.control_rate,
+        tap=log.mavlink,
+        key=opts.signing_key,
+        max_speed=mission.limits.max_speed,
+    )
+
+
 def _px4(mission: Mission, opts: FlyOptions) -> Px4Sitl | None:
     """PX4 SITL for the mission, if asked for and the mission names no links; checked
     before anything starts. Real time only, on PX4's own fixed ports."""
@@ -192,21 +211,8 @@ async def fly(mission: Mission, mission_path: Path, opts: FlyOptions) -> FlyOutc
         with stop_on_signals(stop), _frozen_heap(), FlightLog(opts.log_dir, mission_path) as log:
             async with _vehicles(mission, opts, px4) as (links, sim):
                 stub = sim if isinstance(sim, EmbeddedStub) else None
-                # the clock starts at the rate expected and moves to the one measured
                 expected = _expected(mission, opts)
-                clock = VehicleClock(expected.rate if expected is not None else 1.0)
-                home = (mission.home.lat, mission.home.lon, mission.home.alt)
-                swarm = Swarm(
-                    ids,
-                    mission.system_ids(),
-                    links,
-                    home,
-                    clock,
-                    mission.flight.control_rate,
-                    tap=log.mavlink,
-                    key=opts.signing_key,
-                    max_speed=mission.limits.max_speed,
-                )
+                swarm = _swarm(mission, links, opts, log, expected)
                 await swarm.open()
                 try:
                     flight = Flight(mission, swarm, log, viewers, stop, expected)
@@ -256,25 +262,13 @@ async def check(mission: Mission, mission_path: Path, opts: FlyOptions) -> Check
     with stop_on_signals(stop), FlightLog(opts.log_dir, mission_path) as log:
         async with _vehicles(mission, opts, px4) as (links, sim):
             stub = sim if isinstance(sim, EmbeddedStub) else None
-            expected = _expected(mission, opts)  # the check runs on the expected clock
-            clock = VehicleClock(expected.rate if expected is not None else 1.0)
-            home = (mission.home.lat, mission.home.lon, mission.home.alt)
-            swarm = Swarm(
-                mission.vehicle_ids(),
-                mission.system_ids(),
-                links,
-                home,
-                clock,
-                mission.flight.control_rate,
-                tap=log.mavlink,
-                key=opts.signing_key,
-                max_speed=mission.limits.max_speed,
-            )
+            # the check runs on the expected clock
+            swarm = _swarm(mission, links, opts, log, _expected(mission, opts))
             await swarm.open(passive=True, reads=True)
             try:
                 report = await unless_stopped(preflight_check.run(swarm, mission), stop)
                 for fields in report.events():
-                    log.event("preflight", clock.now(), **fields)
+                    log.event("preflight", swarm.clock.now(), **fields)
             finally:
                 await swarm.close()
         stub_report = stub.report() if stub else None
