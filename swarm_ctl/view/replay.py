@@ -144,15 +144,14 @@ def law_ticks(log: ReplayLog, phases: Phases) -> IntArray:
     """Positions in ``log.folded`` where the law steps: the flight's control ticks (their
     batches of setpoints) while it steered.
 
-    A tick computes, sends its batch when it yields, and one that changes the phase
-    writes the event before its batch goes out: a batch was computed in the phase in
-    force when the batch before it went out.
+    A tick writes its phase change before it computes and sends its batch (the tick that
+    enters the formation already steps the law; landing starts after the last tick), so
+    a batch was computed by the law when the phase in force as it went out steers.
     """
-    if len(log.ticks) < 2:
+    if not len(log.ticks):
         return np.empty(0, dtype=np.int64)
-    before = phases.at(log.t[log.ticks[:-1]])
-    steering = np.array([phase in STEERING for phase in before], dtype=bool)
-    ticks: IntArray = log.ticks[1:][steering]
+    steering = np.array([phase in STEERING for phase in phases.at(log.t[log.ticks])], bool)
+    ticks: IntArray = log.ticks[steering]
     return ticks
 
 

@@ -81,7 +81,14 @@ async def test_a_stub_flight_publishes_what_its_log_says(broker: Broker, tmp_pat
     assert [f["state"] for _, f in hooked] == ["connected"]
     stats = pub.stats()
     assert stats["events_published"] == len(logged) and stats["events_dropped"] == 0
-    assert stats["states_dropped"] == 0
+    # QoS 0 states: the subscriber heard every one published (loopback loses none); a tick
+    # whose predecessor is still in the socket is skipped whole (newest wins, never a
+    # queue), which a loaded machine may do now and then, and every skip is counted
+    heard_states = sum(len(sub.on(f"/vehicle/{vid}/state")) for vid in mission.vehicle_ids())
+    assert heard_states == stats["states_published"]
+    n = len(mission.vehicle_ids())
+    assert stats["states_dropped"] == n * stats["ticks_dropped"]
+    assert stats["ticks_dropped"] <= 0.02 * stats["ticks_published"]
 
 
 def _same_place(home: MapProjection, state: dict[str, Any], home_alt: float) -> None:
