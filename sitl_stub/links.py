@@ -28,6 +28,7 @@ API_BASE_PORT = 14540  # vehicle i's API link sends to this + i (PX4: 14540 + i)
 GCS_PORT = 14550  # every vehicle's ground-station link sends here (QGroundControl listens)
 PX4_GCS_BIND_BASE_PORT = 18570  # where PX4 SITL binds instance i's GCS link (18570 + i)
 MAX_DATAGRAM = 1400
+MIN_LATENCY_RECHECK = 0.002  # wall s between looks at a simulated clock that lags
 FAST_PATH_FRAMES = 8  # fewer frames than this fit one datagram whatever the messages
 Address = tuple[str | Any, int]
 Deliver = Callable[[int, bytes, Address], None]
@@ -127,12 +128,15 @@ class Links:
         deliver: Deliver,
         traffic: Traffic | None = None,
         speed: float = 1.0,
+        sim_now: Callable[[], float] | None = None,
     ) -> None:
         """Vehicle i sends to ``targets[i]`` until it latches a partner;
         ``deliver(i, data, sender)`` gets each datagram that reaches vehicle i;
-        ``speed`` (simulated s per wall s) turns the plan's latency into wall time."""
+        ``speed`` (simulated s per wall s) estimates the wall time of the plan's latency,
+        and ``sim_now`` (the simulated clock) decides when it has passed."""
         self.faults = faults
         self.speed = speed
+        self._sim_now = sim_now
         self.traffic = Traffic() if traffic is None else traffic
         self.targets = [port for _, port in targets]  # where each sends until latched
         self.partners: list[tuple[str, int]] = list(targets)
@@ -183,11 +187,7 @@ class Links:
     def _send_datagram(self, i: int, data: bytes) -> None:
         if self.faults.lose_downlink(i):
             return
-        latency = self.faults.plan.latency / self.speed
-        if latency > 0:
-            asyncio.get_running_loop().call_later(latency, self._transmit, i, data)
-        else:
-            self._transmit(i, data)
+        self._after_latency(self._transmit, i, data)
 
     def _transmit(self, i: int, data: bytes) -> None:
         endpoint = self.endpoints[i]
@@ -204,17 +204,37 @@ class Links:
         """A datagram read from vehicle i's socket: lost, delayed, or delivered."""
         if self.faults.lose_uplink(i):
             return
-        latency = self.faults.plan.latency / self.speed
-        if latency > 0:
-            asyncio.get_running_loop().call_later(latency, self._arrive, i, data, sender)
-        else:
-            self._arrive(i, data, sender)
+        self._after_latency(self._arrive, i, data, sender)
 
     def _arrive(self, i: int, data: bytes, sender: Address) -> None:
         if self.faults.killed[i]:
             return
         self.traffic.datagrams_in += 1
         self._deliver(i, data, sender)
+
+    # ------------------------------------------------------------ latency
+    def _after_latency(self, then: Callable[..., None], *args: Any) -> None:
+        """Call ``then(*args)`` once the plan's latency of simulated time has passed.
+
+        Latency is vehicle time, like every fault: a host that lags slows simulated time,
+        and the datagram waits for the clock, not for the wall."""
+        latency = self.faults.plan.latency
+        if latency <= 0:
+            then(*args)
+            return
+        if self._sim_now is None:
+            asyncio.get_running_loop().call_later(latency / self.speed, then, *args)
+            return
+        self._wait_until(self._sim_now() + latency, then, args)
+
+    def _wait_until(self, due: float, then: Callable[..., None], args: tuple[Any, ...]) -> None:
+        assert self._sim_now is not None
+        remaining = due - self._sim_now()
+        if remaining <= 0:
+            then(*args)
+            return
+        wall = max(remaining / self.speed, MIN_LATENCY_RECHECK)
+        asyncio.get_running_loop().call_later(wall, self._wait_until, due, then, args)
 
     def _socket_error(self) -> None:
         self.traffic.socket_errors += 1

@@ -163,6 +163,7 @@ class Stub:
             self.link_faults,
             partial(self._on_datagram, API_LINK),
             speed=config.speed,
+            sim_now=self._sim_now,
         )
         self.gcs_links: Links | None = None
         if config.gcs_port is not None:
@@ -172,10 +173,14 @@ class Stub:
                 partial(self._on_datagram, GCS_LINK),
                 self.links.traffic,  # one set of counters for the report
                 speed=config.speed,
+                sim_now=self._sim_now,
             )
         self.all_links = [self.links] if self.gcs_links is None else [self.links, self.gcs_links]
         self.clock = SimClock(config.speed, config.tick)
         self._guidance_changed: set[int] = set()
+
+    def _sim_now(self) -> float:
+        return self.clock.sim_time
 
     def _vehicle(self, sysid: int) -> Vehicle:
         cfg = VehicleConfig(
