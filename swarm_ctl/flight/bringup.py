@@ -18,6 +18,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.mavlink import commands as cmd
 from swarm_ctl.mavlink import param_protocol, px4_modes, retry
+from swarm_ctl.mavlink.fleet import BoolArray
 from swarm_ctl.mavlink.swarm import Swarm
 
 POLL = 0.05  # vehicle seconds between looks at the telemetry
@@ -182,37 +183,65 @@ async def read_params(swarm: Swarm, i: int, names: Sequence[str]) -> dict[str, f
 
 
 async def offboard_and_arm(swarm: Swarm, i: int, note: Note | None = None) -> None:
-    """Stream zero-velocity setpoints, switch to OFFBOARD, arm; raise on refusal.
+    """:func:`enter_offboard`, then :func:`arm`: one vehicle's whole bring-up."""
+    await enter_offboard(swarm, i, note)
+    await arm(swarm, i, note)
 
-    Never leaves a half-done command behind: a mode change or an ARM whose COMMAND_ACK
-    never came is judged by the vehicle's next HEARTBEAT. Done as asked, the vehicle
-    goes on (``note`` says so); armed but not usable, it is disarmed again; and a
-    vehicle whose state cannot be read after an ARM is sent a DISARM to be sure. The
-    raised :class:`BringUpError` says (``armed``) if it may still be armed.
+
+async def enter_offboard(swarm: Swarm, i: int, note: Note | None = None) -> None:
+    """Stream zero-velocity setpoints and switch to OFFBOARD; raise on refusal.
+
+    The setpoints keep streaming after it returns (PX4 leaves OFFBOARD within
+    COM_OF_LOSS_T without them), until :func:`arm` fails or the flight stops them. A
+    mode change whose COMMAND_ACK never came is judged by the vehicle's next HEARTBEAT
+    (``note`` says so).
     """
-    fleet, vehicle_id = swarm.fleet, swarm.vehicle_ids[i]
-    tell = note or (lambda _message: None)
-    row = np.zeros(swarm.fleet.n, bool)
-    row[i] = True
+    row = _row(swarm, i)
     swarm.start_streaming(row)
     sent = swarm.setpoints_sent
     # two setpoint periods of proof of life before the switch (PX4 needs one)
     await until(swarm, lambda: swarm.setpoints_sent >= sent + 2, 2.0)
     try:
         await _confirmed(
-            swarm, i, mavlink2.MAV_CMD_DO_SET_MODE, cmd.set_mode_params("OFFBOARD"), tell
+            swarm, i, mavlink2.MAV_CMD_DO_SET_MODE, cmd.set_mode_params("OFFBOARD"), _tell(note)
         )
+    except cmd.CommandError as exc:
+        swarm.stop_streaming(row)
+        raise BringUpError(swarm.vehicle_ids[i], exc.detail) from None
+
+
+async def arm(swarm: Swarm, i: int, note: Note | None = None) -> None:
+    """Arm a vehicle in OFFBOARD (after :func:`enter_offboard`); raise on refusal.
+
+    Never leaves a half-done ARM behind: one whose COMMAND_ACK never came is judged by
+    the next HEARTBEAT; armed but not usable, the vehicle is disarmed again, and one
+    whose state cannot be read is sent a DISARM to be sure. The raised
+    :class:`BringUpError` says (``armed``) if it may still be armed.
+    """
+    fleet, vehicle_id, row, tell = swarm.fleet, swarm.vehicle_ids[i], _row(swarm, i), _tell(note)
+    try:
         await _confirmed(swarm, i, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), tell)
     except cmd.CommandError as exc:
         swarm.stop_streaming(row)
-        armed = exc.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM and exc.result == NO_ANSWER
-        still = armed and not await undo_arm(swarm, i, tell, "its ARM was not acknowledged")
+        still = exc.result == NO_ANSWER and not await undo_arm(
+            swarm, i, tell, "its ARM was not acknowledged"
+        )
         raise BringUpError(vehicle_id, exc.detail, armed=still) from None
     if not await until(swarm, lambda: bool(fleet.armed[i]), 3.0):
         swarm.stop_streaming(row)
         still = not await undo_arm(swarm, i, tell, "it accepted arming but never reported armed")
         reason = "arming was accepted but the vehicle does not report armed"
         raise BringUpError(vehicle_id, reason, armed=still)
+
+
+def _row(swarm: Swarm, i: int) -> BoolArray:
+    row = np.zeros(swarm.fleet.n, bool)
+    row[i] = True
+    return row
+
+
+def _tell(note: Note | None) -> Note:
+    return note or (lambda _message: None)
 
 
 NO_ANSWER = "no answer"  # CommandError.result when no COMMAND_ACK came

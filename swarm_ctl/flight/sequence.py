@@ -312,8 +312,13 @@ class Flight:
 
     async def _arm(self) -> None:
         self._set_phase(Phase.ARM)
+        # every vehicle into OFFBOARD first, then every one armed: PX4 disarms one that
+        # has not taken off COM_DISARM_PRFLT after arming, so the slow part (a lossy
+        # link's retries) must not lie between the first ARM and the climb
         rows = [int(i) for i in np.flatnonzero(self.ready)]
-        failures = await actions.gather_rows(rows, self._arm_row)
+        failures = await actions.gather_rows(rows, self._offboard_row)
+        rows = [i for i in rows if i not in failures]
+        failures |= await actions.gather_rows(rows, self._arm_row)
         failures |= await self._rearm_auto_disarmed()
         self._exclude(failures)
         self._require(int(self.flying.sum()), "armed", failures)
@@ -322,9 +327,12 @@ class Flight:
         self.hold_xy = self.fleet.pos.copy()
         self.v_cmd[:] = 0.0
 
+    async def _offboard_row(self, i: int) -> None:
+        await bringup.enter_offboard(self.swarm, i, self._note)
+
     async def _arm_row(self, i: int) -> None:
         try:
-            await bringup.offboard_and_arm(self.swarm, i, self._note)
+            await bringup.arm(self.swarm, i, self._note)
         except bringup.BringUpError as exc:
             if exc.armed:  # it armed and could not be disarmed: ours to land
                 self.armed_by_us[i] = True
@@ -342,7 +350,11 @@ class Flight:
             self.flying[i] = self.armed_by_us[i] = False
             self._note(f"vehicle {self.swarm.vehicle_ids[i]}: disarmed by PX4 on the ground "
                        "before the climb (COM_DISARM_PRFLT): arming it again")  # fmt: skip
-        return await actions.gather_rows(down, self._arm_row) if down else {}
+        if not down:
+            return {}
+        failures = await actions.gather_rows(down, self._offboard_row)
+        rows = [i for i in down if i not in failures]
+        return failures | await actions.gather_rows(rows, self._arm_row)
 
     # -- airborne phases ------------------------------------------------------------------
 

@@ -12,11 +12,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.mavlink import px4_modes
 from swarm_ctl.mavlink.fleet import BoolArray, FleetState
 
 OFFBOARD_MAIN_MODE, _ = px4_modes.encode("OFFBOARD")
+#: below this height above home (m) a vehicle PX4 reports on the ground never left it
+GROUND_ALT = 1.0
 
 
 @dataclass(frozen=True)
@@ -41,11 +44,15 @@ def check(
     """Drops among the ``active`` vehicles at time ``now`` (vectorised, no I/O);
     ``vehicle_ids`` are the mission's ids of the rows, for naming the drops."""
     main_mode = px4_modes.main_mode(fleet.custom_mode)
+    on_ground = (fleet.landed == mavlink2.MAV_LANDED_STATE_ON_GROUND) & (fleet.alt < GROUND_ALT)
     reasons = (
         # nothing heard for the mission's link timeout (vehicle time)
         ("silent", ~fleet.link_ok(now, link_timeout)),
         # CRITICAL/EMERGENCY system status
         ("failsafe", fleet.failsafe()),
+        # disarmed before it left the ground: PX4's COM_DISARM_PRFLT as the climb
+        # begins (it stays on the ground, nothing fell)
+        ("disarmed on the ground", ~fleet.armed & on_ground),
         # disarmed in the air, or disarmed under us
         ("disarmed", ~fleet.armed),
         # out of OFFBOARD after we put it there: a pilot took over, or PX4's own

@@ -157,3 +157,23 @@ def test_inactive_rows_are_never_dropped() -> None:
     assert drops(fleet, active) == {}
     active[2] = True
     assert drops(fleet, active) == {2: ("battery critical", "land")}
+
+
+@pytest.mark.parametrize(
+    ("height", "reason"), [(0.1, "disarmed on the ground"), (12.0, "disarmed")]
+)
+def test_disarmed_on_the_ground_is_not_disarmed_in_the_air(height: float, reason: str) -> None:
+    """PX4's preflight auto-disarm as the climb begins leaves a vehicle on the ground;
+    one disarmed 12 m up fell, even once PX4's land detector says it is down."""
+    fleet, vehicles = flying(2)
+    lat, lon, alt = HOME
+    origin = mavlink2.MAVLink_gps_global_origin_message(
+        int(lat * 1e7), int(lon * 1e7), int(alt * 1e3)
+    )
+    for v in vehicles:
+        v.send(origin)
+        v.send(mavlink2.MAVLink_local_position_ned_message(1000, 0.0, 0.0, -height, 0, 0, 0))
+        v.send(mavlink2.MAVLink_extended_sys_state_message(0, mavlink2.MAV_LANDED_STATE_ON_GROUND))
+    vehicles[0].heartbeat(armed=False)
+    assert fleet.alt[0] == pytest.approx(height)
+    assert drops(fleet) == {0: (reason, "")}
