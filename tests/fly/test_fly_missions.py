@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import asyncio
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -31,10 +31,15 @@ from swarm_ctl.mission import Mission, load_mission
 from swarm_ctl.record.metrics import compute_metrics, formation_error_series
 from swarm_ctl.record.trajectory import Trajectory, read_trajectory
 from swarm_ctl.sim import SimResult, simulate_mission, to_trajectory
+from swarm_ctl.view.mqtt import Backoff, MqttPublisher
 from tests.fly.conftest import ROOT, fly_file, lean
+from tests.view.mqtt.broker import MOSQUITTO, Broker, Heard, Listener
 
 STUB_LAG = 0.25  # sitl_stub's velocity time constant (asserted below)
 SPEED = 6.0
+#: flown with an MQTT publisher to a real mosquitto and a subscriber: its leader
+#: hand-over must reach other machines as it happens
+PUBLISHED = "paper/fig8.yaml"
 #: Every shipped mission the bundled stub can fly (the compose_* files name the docker
 #: stack's links; tests/test_docker.py holds them to line_formation.yaml).
 MISSIONS = sorted(
@@ -53,6 +58,7 @@ class Flown:
     events: list[dict[str, Any]]
     sim: SimResult
     sim_metrics: dict[str, Any]
+    heard: list[Heard] = field(default_factory=list)  # what an MQTT subscriber got
 
     def phase_start(self, phase: str) -> float:
         return next(e["t"] for e in self.events if e["kind"] == "phase" and e["phase"] == phase)
@@ -71,7 +77,11 @@ def _fly(name: str, tmp: Path) -> Flown:
     tmp.mkdir(parents=True, exist_ok=True)
     path = lean(ROOT / "missions" / name, tmp / Path(name).name)
     mission = load_mission(path)
-    outcome = asyncio.run(fly_file(path, tmp / "log", speed=SPEED))
+    heard: list[Heard] = []
+    if name == PUBLISHED and Path(MOSQUITTO).exists():
+        outcome = asyncio.run(_fly_published(path, mission, tmp, heard))
+    else:
+        outcome = asyncio.run(fly_file(path, tmp / "log", speed=SPEED))
     log = outcome.log_dir
     events = [json.loads(line) for line in (log / "events.jsonl").read_text().splitlines()]
     sim = simulate_mission(mission, lag=STUB_LAG)
@@ -79,7 +89,28 @@ def _fly(name: str, tmp: Path) -> Flown:
         to_trajectory(sim, mission.vehicle_ids()), sim.params, mission.safety_radius, sim.events
     )
     traj = read_trajectory(log / "trajectory.csv")
-    return Flown(mission, outcome, outcome.metrics, traj, events, sim, sim_metrics)
+    return Flown(mission, outcome, outcome.metrics, traj, events, sim, sim_metrics, heard)
+
+
+async def _fly_published(path: Path, mission: Mission, tmp: Path, heard: list[Heard]) -> Any:
+    """The flight with an MQTT publisher (a real mosquitto) and a subscriber on ``#``
+    that stays until the final status arrives."""
+    broker = Broker(tmp / "broker")
+    await asyncio.to_thread(broker.start)
+    try:
+        pub = MqttPublisher(broker.url(), mission, backoff=Backoff(0.1, 0.5))
+        async with Listener(broker.url()).running() as sub:
+            outcome = await fly_file(path, tmp / "log", speed=SPEED, viewers=[pub])
+            await sub.until(lambda: _status(sub.heard) == "done", what="the final status")
+        heard.extend(sub.heard)
+        return outcome
+    finally:
+        broker.kill()
+
+
+def _status(heard: list[Heard]) -> str | None:
+    status = [m for m in heard if m.topic.endswith("/status")]
+    return status[-1].payload["state"] if status else None
 
 
 @pytest.fixture(scope="module")
@@ -191,6 +222,28 @@ def test_fig8_old_leader_escapes_the_u_and_rejoins(flown: Any) -> None:
     # and nobody else is left in the U: every vehicle ends on a node
     ends = run.traj.pos[-1]
     assert max(np.hypot(*(nodes - p).T).min() for p in ends) < 0.1 * d
+
+
+def test_fig8_hand_over_reaches_an_mqtt_subscriber(flown: Any) -> None:
+    """The trapped leader's replacement, as a subscriber on another machine gets it:
+    the event, then the formation's leader and the new leader's own state."""
+    if not Path(MOSQUITTO).exists():
+        pytest.skip(f"no mosquitto at {MOSQUITTO} (apt-get install mosquitto)")
+    heard = flown(PUBLISHED).heard
+
+    def on(suffix: str) -> list[Heard]:
+        return [m for m in heard if m.topic.endswith(suffix)]
+
+    changes = [m.payload for m in on("/events") if m.payload["kind"] == "leader_change"]
+    trapped = [c for c in changes if c["reason"] == "trapped"]  # besides the first leader's
+    assert len(trapped) == 1, changes
+    (change,) = trapped
+    assert change["old"] is not None and change["old"] != change["new"]
+    leaders = [m.payload["leader_id"] for m in on("/formation")]
+    seen = [x for i, x in enumerate(leaders) if x is not None and (i == 0 or leaders[i - 1] != x)]
+    assert seen == [change["old"], change["new"]], (seen, changes)
+    after = [m.payload for m in on(f"/vehicle/{change['new']}/state")]
+    assert after[-1]["leader"] and after[-1]["vehicle"]["role"] == "leader"
 
 
 async def test_fig8_hand_over_shows_on_the_dashboard(flown: Any, browser: Any) -> None:

@@ -2,7 +2,8 @@
 
 The default mission (~15 s at speed 5) checks every message against the schema and
 against the flight log, then flies again while the broker is killed and restarted;
-fig8 (~70 s) shows its leader hand-over to a subscriber.
+fig8's leader hand-over reaching a subscriber is asserted on the fig8 flight of
+tests/fly/test_fly_missions.py, which flies with a publisher (one fig8 flight, not two).
 """
 
 from __future__ import annotations
@@ -13,8 +14,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import pytest
-
 from swarm_ctl.mavlink.geo import MapProjection
 from swarm_ctl.mission import load_mission
 from swarm_ctl.view.mqtt import Backoff, MqttPublisher
@@ -22,7 +21,6 @@ from tests.fly.conftest import ROOT, fly_file, lean
 from tests.view.mqtt.broker import Broker, Heard, Listener, validate
 
 DEFAULT = ROOT / "missions" / "line_formation.yaml"
-FIG8 = ROOT / "missions" / "paper" / "fig8.yaml"
 Hooked = list[tuple[str, dict[str, Any]]]
 
 
@@ -141,24 +139,3 @@ def _phase(heard: list[Heard]) -> str | None:
 def _status(heard: list[Heard]) -> str | None:
     status = [m for m in heard if m.topic.endswith("/status")]
     return status[-1].payload["state"] if status else None
-
-
-@pytest.mark.slow
-async def test_a_subscriber_sees_the_fig8_leader_hand_over(broker: Broker, tmp_path: Path) -> None:
-    """The trapped leader of fig8 is replaced: the event, then the formation and states say so."""
-    path = lean(FIG8, tmp_path / "fig8.yaml", formation_timeout=200.0)
-    pub = flight_publisher(broker, path, [])
-    async with Listener(broker.url()).running() as sub:
-        outcome = await fly_file(path, tmp_path / "log", speed=6.0, viewers=[pub])
-        await sub.until(lambda: _status(sub.heard) == "done", what="the final status")
-    assert outcome.result.ok, outcome.result.reason
-    changes = [m.payload for m in sub.on("/events") if m.payload["kind"] == "leader_change"]
-    trapped = [c for c in changes if c["reason"] == "trapped"]  # besides the first leader's
-    assert len(trapped) == 1, changes
-    (change,) = trapped
-    assert change["old"] is not None and change["old"] != change["new"]
-    leaders = [m.payload["leader_id"] for m in sub.on("/formation")]
-    seen = [x for i, x in enumerate(leaders) if x is not None and (i == 0 or leaders[i - 1] != x)]
-    assert seen == [change["old"], change["new"]], (seen, changes)
-    after = [m.payload for m in sub.on(f"/vehicle/{change['new']}/state")]
-    assert after[-1]["leader"] and after[-1]["vehicle"]["role"] == "leader"
