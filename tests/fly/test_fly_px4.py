@@ -220,11 +220,17 @@ def test_px4_logs_are_kept(flown: tuple[FlyOutcome, Path]) -> None:
         assert ulogs and max(u.stat().st_size for u in ulogs) > 100_000, i
 
 
+#: the killed-vehicle flight: four PX4 on a shorter leg at twice real time (PX4's own
+#: lockstep speed factor), so the kill, the re-formation and the landing take half a
+#: minute of wall time rather than a minute and a half
+KILL_LEG = {"vehicles": {"count": 4}, "target": {"position": [140.0, 80.0]}}
+
+
 def test_px4_vehicle_killed_in_formation(tmp_path: Path) -> None:
     """Vehicle 4's PX4 killed 3 s into the formation phase: it is dropped as silent,
-    the four others form (after the kill), reach the target and land."""
+    the three others form (after the kill), reach the target and land."""
     killer = KillInFormation(tmp_path / "log" / "px4" / "instance_3" / "px4.pid", after=3.0)
-    outcome = fly_px4(tmp_path / "log", viewers=(killer,))
+    outcome = fly_px4(tmp_path / "log", viewers=(killer,), speed=2.0, mission=KILL_LEG)
     r = outcome.result
     assert killer.killed_at is not None
     assert r.ok, r.reason
@@ -238,7 +244,7 @@ def test_px4_vehicle_killed_in_formation(tmp_path: Path) -> None:
     )
     assert {f.code for f in outcome.verdict.findings} == {Exit.SIM_DIED, Exit.LOST}
     assert_no_px4_left(tmp_path / "log")
-    mission = load_mission(DEFAULT)
+    mission = load_mission(tmp_path / "mission.yaml")
     tracks = read_tlog(tmp_path / "log" / "flight.tlog", mission)
     assert_down_by_px4(tracks, except_ids=(4,))
     others = {sid: t for sid, t in tracks.items() if sid != 4}
