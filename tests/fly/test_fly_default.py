@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,37 +13,38 @@ from swarm_ctl.control import TERMS
 from swarm_ctl.mission import load_mission
 from swarm_ctl.record.trajectory import read_trajectory
 from swarm_ctl.sim.run import run_simulation
-from tests.fly.conftest import ROOT, Recorder, fly_file, lean
+from tests.default_flight import DefaultFlight
+from tests.fly.conftest import ROOT, Recorder
 
 DEFAULT = ROOT / "missions" / "line_formation.yaml"
 
 
 @pytest.fixture(scope="module")
-def flown(tmp_path_factory: pytest.TempPathFactory) -> tuple[object, Path, dict]:
-    import asyncio
-
-    tmp = tmp_path_factory.mktemp("default")
-    path = lean(DEFAULT, tmp / "line_formation.yaml")
-    outcome = asyncio.run(fly_file(path, tmp / "log", speed=5.0, viewers=[RECORDER]))
-    sim = run_simulation(load_mission(path), tmp / "sim", progress=False)
-    return outcome, tmp / "log", sim
-
-
-#: Every snapshot and event the default flight gave its viewers.
-RECORDER = Recorder()
-SNAPSHOTS = RECORDER.snapshots
+def flown(default_flight: DefaultFlight, tmp_path_factory: pytest.TempPathFactory) -> tuple:
+    """The session's default flight (tests/default_flight.py), and the same mission
+    simulated."""
+    sim = run_simulation(
+        load_mission(default_flight.path), tmp_path_factory.mktemp("sim"), progress=False
+    )
+    return default_flight.outcome, default_flight.log_dir, sim
 
 
-def test_snapshots_carry_what_the_law_made_of_the_telemetry(flown: tuple) -> None:
+@pytest.fixture
+def recorder(default_flight: DefaultFlight) -> Recorder:
+    """Every snapshot and event the default flight gave its viewers."""
+    return default_flight.recorder
+
+
+def test_snapshots_carry_what_the_law_made_of_the_telemetry(recorder: Recorder) -> None:
     """Observers (the dashboard's and MQTT's seam) see every phase; in formation each
     vehicle comes with its force-field terms and setpoint, and the nodes come along."""
-    phases = [s.phase for s in SNAPSHOTS]
+    phases = [s.phase for s in recorder.snapshots]
     for phase in ("connect", "climb", "formation", "hold", "land"):
         assert phase in phases, phase
     n = load_mission(DEFAULT).vehicles.n
-    steering = [s for s in SNAPSHOTS if s.phase in ("formation", "hold")]
+    steering = [s for s in recorder.snapshots if s.phase in ("formation", "hold")]
     assert steering and all(len(s.nodes) == n for s in steering)
-    assert all(not v.forces for s in SNAPSHOTS if s.phase == "climb" for v in s.vehicles)
+    assert all(not v.forces for s in recorder.snapshots if s.phase == "climb" for v in s.vehicles)
     moving = 0
     for snap in steering:
         for v in snap.vehicles:
@@ -59,13 +59,15 @@ def test_snapshots_carry_what_the_law_made_of_the_telemetry(flown: tuple) -> Non
     assert moving > len(steering)  # setpoints are in the snapshots, not zeros
 
 
-def test_viewers_get_every_event_of_the_log_and_a_lifecycle(flown: tuple) -> None:
+def test_viewers_get_every_event_of_the_log_and_a_lifecycle(
+    flown: tuple, recorder: Recorder
+) -> None:
     """A viewer is started before and stopped after the flight, and sees each event of
     events.jsonl, in order, with the same fields."""
     _, log_dir, _ = flown
-    assert RECORDER.started and RECORDER.stopped
+    assert recorder.started and recorder.stopped
     logged = [json.loads(line) for line in (log_dir / "events.jsonl").read_text().splitlines()]
-    seen = [{"t": t, "kind": kind, **fields} for kind, t, fields in RECORDER.events]
+    seen = [{"t": t, "kind": kind, **fields} for kind, t, fields in recorder.events]
     assert [{k: v for k, v in e.items() if k != "wall"} for e in logged] == json.loads(
         json.dumps(seen)
     )

@@ -22,19 +22,16 @@ from swarm_ctl.view.observe import FormationObserver
 from swarm_ctl.view.replay import Checkpoints, LogFold, Replay, ReplayError
 from swarm_ctl.view.replay_log import control_ticks, read_log
 from swarm_ctl.view.snapshot import SwarmSnapshot
-from tests.fly.conftest import LEAN_RATES, ROOT, Recorder, fly_file, lean
-
-SITL_SPEED = 5.0
+from tests.default_flight import SPEED as SITL_SPEED
+from tests.default_flight import DefaultFlight
+from tests.fly.conftest import LEAN_RATES, Recorder
 
 
 @pytest.fixture(scope="module")
-def log_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The default mission flown on the stub: a real flight log (~15 s)."""
-    tmp = tmp_path_factory.mktemp("replay")
-    mission = lean(ROOT / "missions" / "line_formation.yaml", tmp / "line_formation.yaml")
-    outcome = asyncio.run(fly_file(mission, tmp / "log", speed=SITL_SPEED))
-    assert outcome.result.ok, outcome.result.reason
-    return tmp / "log"
+def log_dir(default_flight: DefaultFlight) -> Path:
+    """A real flight log: the session's default flight on the stub (~15 s)."""
+    assert default_flight.outcome.result.ok, default_flight.outcome.result.reason
+    return default_flight.log_dir
 
 
 class SimClock:
@@ -114,7 +111,8 @@ def test_replay_plays_the_flight_back(log_dir: Path) -> None:
     traj = read_trajectory(log_dir / "trajectory.csv")
     ids = [int(i) for i in traj.ids]
     ticks = player.log.t[player.fold.steps]
-    tick = float(ticks[np.searchsorted(ticks, traj.t[-1])])
+    # (the last one, if the clock fit stamps it a hair before the row)
+    tick = float(ticks[min(int(np.searchsorted(ticks, traj.t[-1])), len(ticks) - 1)])
     nearest = snaps[int(np.argmin(np.abs(times - tick)))]
     assert np.abs(positions(nearest, ids) - traj.pos[-1]).max() < 0.05
     player.seek(tick)
@@ -130,15 +128,19 @@ def test_replay_plays_the_flight_back(log_dir: Path) -> None:
     assert all(not s.nodes for s in snaps if s.phase not in ("formation", "hold"))
 
 
-def test_time_base_is_the_vehicles_clock(log_dir: Path) -> None:
+def test_time_base_is_the_vehicles_clock(log_dir: Path, default_flight: DefaultFlight) -> None:
     """The tlog's wall stamps are mapped onto the vehicle clock by our TIMESYNC
     requests; the events' wall stamps land on their own ``t`` by the same rule."""
     log = read_log(log_dir)
     fit = log.clock
     assert fit.source == "timesync" and fit.anchors > 10
+    # the rate the stub's clock achieved (a loaded host slows it below the speed asked)
+    report = default_flight.outcome.stub_report
+    assert report is not None
+    assert fit.speed == pytest.approx(SITL_SPEED * report["realtime_factor"], rel=5e-3)
     # residual in vehicle seconds: the wall stamps jitter with the machine's load (times the
     # stub's speed); what matters is that a packet lands within half a control period
-    assert fit.speed == pytest.approx(SITL_SPEED, rel=1e-4) and fit.residual < 0.025
+    assert fit.residual < 0.025
     walls = np.array([e.wall for e in log.events])
     ts = np.array([e.t for e in log.events])
     assert np.abs(fit.vehicle(walls) - ts).max() < 1e-3 * SITL_SPEED + 0.01  # ms stamps
@@ -156,7 +158,7 @@ def test_time_base_without_timesync_falls_back_to_the_events(log_dir: Path, tmp_
     (bare / "flight.tlog").write_bytes(b"".join(records))
     fit = read_log(bare).clock
     assert fit.source == "events" and fit.anchors == len(whole.events)
-    assert fit.speed == pytest.approx(SITL_SPEED, rel=1e-3)
+    assert fit.speed == pytest.approx(whole.clock.speed, rel=1e-3)  # the TIMESYNC fit's
     assert np.abs(fit.vehicle(tlog.wall) - whole.clock.vehicle(tlog.wall)).max() < 0.02
 
 

@@ -1,7 +1,8 @@
 """Real flights on the bundled stub, published through a real mosquitto.
 
-The default mission (~15 s at speed 5) checks every message against the schema and
-against the flight log, then flies again while the broker is killed and restarted;
+The session's default flight (tests/default_flight.py, ~15 s at speed 5) checks every
+message against the schema and against the flight log; the default mission flies again
+while the broker is killed and restarted;
 fig8's leader hand-over reaching a subscriber is asserted on the fig8 flight of
 tests/fly/test_fly_missions.py, which flies with a publisher (one fig8 flight, not two).
 """
@@ -14,11 +15,14 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import pytest
+
 from swarm_ctl.mavlink.geo import MapProjection
 from swarm_ctl.mission import load_mission
 from swarm_ctl.view.mqtt import Backoff, MqttPublisher
+from tests.default_flight import DefaultFlight
 from tests.fly.conftest import ROOT, fly_file, lean
-from tests.view.mqtt.broker import Broker, Heard, Listener, validate
+from tests.view.mqtt.broker import MOSQUITTO, Broker, Heard, Listener, validate
 
 DEFAULT = ROOT / "missions" / "line_formation.yaml"
 Hooked = list[tuple[str, dict[str, Any]]]
@@ -47,14 +51,14 @@ async def until(condition: Callable[[], bool], timeout: float = 60.0, what: str 
         await asyncio.sleep(0.01)
 
 
-async def test_a_stub_flight_publishes_what_its_log_says(broker: Broker, tmp_path: Path) -> None:
-    path = lean(DEFAULT, tmp_path / "line_formation.yaml")
-    mission = load_mission(path)
-    hooked: Hooked = []
-    pub = flight_publisher(broker, path, hooked)
-    async with Listener(broker.url()).running() as sub:
-        outcome = await fly_file(path, tmp_path / "log", viewers=[pub])
-        await sub.until(lambda: sub.on("/status")[-1].payload["state"] == "done", what="done")
+def test_a_stub_flight_publishes_what_its_log_says(default_flight: DefaultFlight) -> None:
+    """The session's default flight (tests/default_flight.py) flew with a publisher to a
+    real mosquitto and a subscriber on ``#``: every message valid, every event of the log
+    in order, every vehicle's states where the mission frame puts them."""
+    sub, pub, hooked = default_flight.listener, default_flight.publisher, default_flight.hooked
+    if sub is None or pub is None:
+        pytest.skip(f"no mosquitto at {MOSQUITTO} (apt-get install mosquitto)")
+    mission, outcome = default_flight.mission, default_flight.outcome
     assert outcome.result.ok, outcome.result.reason
     for message in sub.heard:
         validate(message)
