@@ -8,7 +8,7 @@ safety radius in the stub's ground truth, every vehicle lands. The comparison wi
 `simulate` (lag τ = 0.25 s, the controller looking τ ahead as in flight): leader changes
 (who, why, when), the trip time, the formation time, clearances.
 
-Measured over repeated runs on this 2-core machine (speed 6, one flight at a time), the
+Measured over repeated runs on this 2-core machine (speed 6 and 10, one flight at a time), the
 flown times stay within a few percent of the simulated ones; the tolerances below leave
 room for a loaded machine.
 """
@@ -36,7 +36,7 @@ from tests.fly.conftest import ROOT, fly_file, lean
 from tests.view.mqtt.broker import MOSQUITTO, Broker, Heard, Listener
 
 STUB_LAG = 0.25  # sitl_stub's velocity time constant (asserted below)
-SPEED = 6.0
+SPEED = 10.0
 #: flown with an MQTT publisher to a real mosquitto and a subscriber: its leader
 #: hand-over must reach other machines as it happens
 PUBLISHED = "paper/fig8.yaml"
