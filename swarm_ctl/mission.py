@@ -42,6 +42,7 @@ from swarm_ctl.control.params import (
     Polyline,
     RepulsionDamping,
 )
+from swarm_ctl.control.target import Constant, TargetMotion, Track
 from swarm_ctl.mavlink.links import Link, LinkError, parse_link
 
 FloatArray = np.ndarray[Any, np.dtype[np.float64]]
@@ -245,12 +246,111 @@ class Formation(_Model):
     model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
 
 
-class Target(_Model):
-    """The target, the approach direction β_d and the reach radius r^τ."""
+Speed = Annotated[float, Field(ge=-MAX_SPEED, le=MAX_SPEED)]
 
+
+class Waypoint(_Model):
+    """One point of a target's track: where it is ``t`` seconds after its leg began."""
+
+    t: Annotated[float, Field(ge=0, le=MAX_DURATION)]
     position: Point
+
+
+class Follow(_Model):
+    """A live target: the position another MAVLink system reports on a link (a ground
+    vehicle, a boat), from its GLOBAL_POSITION_INT or LOCAL_POSITION_NED."""
+
+    link: str
+    system_id: Annotated[int, Field(ge=1, le=MAX_SYSTEM_ID)]
+
+    @field_validator("link")
+    @classmethod
+    def _link_parses(cls, value: str) -> str:
+        _check_link(value)
+        return value
+
+
+class Target(_Model):
+    """The target, the approach direction β_d and the reach radius r^τ.
+
+    The target is one of: a fixed ``position`` (the paper's), a ``position`` that moves
+    at a constant ``velocity`` [m/s east, north] from the start of its leg, a ``track``
+    of timed waypoints flown piecewise linearly, or ``follow``: another system's live
+    position on a link.
+    """
+
+    position: Point | None = None
+    velocity: tuple[Speed, Speed] | None = None
+    track: Annotated[tuple[Waypoint, ...], Field(min_length=1, max_length=100_000)] | None = None
+    follow: Follow | None = None
     approach_angle: Angle
     reach_radius: Length
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> Self:
+        given = [k for k in ("position", "track", "follow") if getattr(self, k) is not None]
+        if len(given) != 1:
+            which = " and ".join(given) if given else "none of them"
+            raise ValueError(f"give one of position, track or follow, not {which}")
+        if self.velocity is not None and self.position is None:
+            raise ValueError("velocity moves a position: give position with it")
+        for k in range(1, len(self.track or ())):
+            assert self.track is not None
+            if self.track[k].t <= self.track[k - 1].t:
+                raise ValueError(
+                    f"track[{k}].t: {self.track[k].t:g} s is not after track[{k - 1}].t "
+                    f"{self.track[k - 1].t:g} s: waypoint times must increase"
+                )
+        return self
+
+    @property
+    def start(self) -> tuple[float, float] | None:
+        """Where the target is when its leg begins (None: a live target, not known yet)."""
+        if self.track is not None:
+            return self.track[0].position
+        return self.position
+
+    @property
+    def motion(self) -> TargetMotion | None:
+        """The target over leg time for the core (None: live, from ``follow``)."""
+        if self.track is not None:
+            return Track(
+                times=tuple(w.t for w in self.track),
+                points=tuple(w.position for w in self.track),
+            )
+        if self.position is None:
+            return None
+        return Constant(self.position, self.velocity or (0.0, 0.0))
+
+    def top_speed(self) -> float:
+        """The fastest the written target moves [m/s] (0 for a live one: unknown)."""
+        if self.track is not None and len(self.track) > 1:
+            return float(np.max(Track(
+                times=tuple(w.t for w in self.track),
+                points=tuple(w.position for w in self.track),
+            ).speeds()))  # fmt: skip
+        return float(math.hypot(*self.velocity)) if self.velocity is not None else 0.0
+
+
+class LegFormation(_Model):
+    """A leg's own formation; what it leaves out is the mission's ``formation``."""
+
+    shape: Literal["row", "centred"] | None = None
+    spacing: Annotated[float, Field(ge=0.5, le=1000.0)] | None = None
+    angle: Angle | None = None
+
+
+class Leg(Target):
+    """One leg of a mission: a target (any kind) and how to arrive there.
+
+    ``formation`` overrides the mission's for this leg; ``hold_time`` the flight's hold
+    at this leg's target; ``keep_leader`` keeps the previous leg's leader instead of
+    choosing the robot closest to this target (the paper's rule).
+    """
+
+    formation: LegFormation | None = None
+    hold_time: Annotated[float, Field(ge=0, le=3600.0)] | None = None
+    keep_leader: bool = False
 
 
 class CircleObstacle(_Model):
@@ -450,7 +550,8 @@ class Mission(_Model):
     home: Home = Home()
     vehicles: Vehicles
     formation: Formation
-    target: Target
+    target: Target | None = None
+    legs: Annotated[tuple[Leg, ...], Field(max_length=1000)] | None = None
     obstacles: Annotated[tuple[ObstacleSpec, ...], Field(max_length=10_000)] = ()
     gains: Gains = Gains()
     limits: Limits = Limits()
@@ -463,6 +564,9 @@ class Mission(_Model):
 
     @model_validator(mode="after")
     def _consistent(self) -> Mission:
+        problem = self._route_problem()
+        if problem:
+            raise ValueError(problem)
         spacing, lam = self.formation.spacing, self.formation.lambda_
         if lam >= spacing:
             raise ValueError(
@@ -491,6 +595,34 @@ class Mission(_Model):
                 f"{self.safety_radius:g}: the envelope would let vehicles collide"
             )
         return self
+
+    def _route_problem(self) -> str:
+        """Exactly one of target and legs; every leg's formation and target possible."""
+        if self.target is not None and self.legs is not None:
+            return "legs: give either target (one leg) or legs, not both"
+        if self.target is None and self.legs is None:
+            return "target: Field required (or legs: several targets in turn)"
+        if self.legs is not None and not self.legs:
+            return "legs: is empty: give at least one leg"
+        lam = self.formation.lambda_
+        for k, leg in enumerate(self.route):
+            where = "target" if self.legs is None else f"legs[{k}]"
+            spacing = self.leg_formation(k).spacing
+            if self.legs is not None and not spacing - lam > self.safety_radius:
+                return (
+                    f"{where}.formation.spacing: {spacing:g} leaves a repulsion radius "
+                    f"spacing - lambda = {spacing - lam:g}, not above safety_radius "
+                    f"{self.safety_radius:g}"
+                )
+            speed = leg.top_speed()
+            if speed >= self.limits.max_speed:
+                kind = "track" if leg.track is not None else "velocity"
+                return (
+                    f"{where}.{kind}: the target moves at up to {speed:g} m/s, not below "
+                    f"limits.max_speed {self.limits.max_speed:g}: the swarm could never "
+                    "catch it"
+                )
+        return ""
 
     def _shared_link_problem(self) -> str:
         """The first vehicle whose system id another vehicle of its link has, or whose
@@ -568,29 +700,53 @@ class Mission(_Model):
         return [shared] * self.vehicles.n
 
     @cached_property
-    def control_params(self) -> ControlParams:
-        """The plain numbers the control core reads, built once per mission and shared
-        by every consumer. ``gains``, ``limits`` and ``leader`` hold ControlParams
-        fields under their own names; the formation and the target are renamed here."""
+    def route(self) -> tuple[Leg, ...]:
+        """The legs flown in turn; a single ``target`` is one leg."""
+        if self.legs is not None:
+            return self.legs
+        assert self.target is not None  # validated: one of the two
+        return (Leg.model_construct(**dict(self.target)),)
+
+    def leg_formation(self, k: int) -> Formation:
+        """Leg ``k``'s formation: the mission's, with the leg's overrides."""
+        override = self.route[k].formation
+        if override is None:
+            return self.formation
+        changes = {name: value for name, value in override if value is not None}
+        return self.formation.model_copy(update=changes)
+
+    def leg_params(self, k: int) -> ControlParams:
+        """The core's numbers for leg ``k`` (a live target's position: home until the
+        source reports one; each step is given the target then)."""
+        leg, formation = self.route[k], self.leg_formation(k)
         return ControlParams(
-            shape=self.formation.shape,
-            spacing=self.formation.spacing,
-            angle=self.formation.angle,
-            lam=self.formation.lambda_,
-            target=self.target.position,
-            approach_angle=self.target.approach_angle,
-            reach_radius=self.target.reach_radius,
+            shape=formation.shape,
+            spacing=formation.spacing,
+            angle=formation.angle,
+            lam=formation.lambda_,
+            target=leg.start or (0.0, 0.0),
+            approach_angle=leg.approach_angle,
+            reach_radius=leg.reach_radius,
             obstacles=tuple(obstacle.to_core() for obstacle in self.obstacles),
             **self.gains.model_dump(),
             **self.limits.model_dump(),
             **self.leader.model_dump(),
         )
 
+    @cached_property
+    def control_params(self) -> ControlParams:
+        """The plain numbers the control core reads for the first leg, built once per
+        mission and shared by every consumer. ``gains``, ``limits`` and ``leader`` hold
+        ControlParams fields under their own names; the formation and the target are
+        renamed here."""
+        return self.leg_params(0)
+
     def model_copy(self, *, update: Mapping[str, Any] | None = None, deep: bool = False) -> Self:
         """A copy (pydantic's), whose :attr:`control_params` is built from its own fields
         rather than carried over from this mission."""
         copy = super().model_copy(update=update, deep=deep)
         copy.__dict__.pop("control_params", None)
+        copy.__dict__.pop("route", None)
         return copy
 
 
@@ -674,7 +830,8 @@ def _geometry_problems(path: Path, mission: Mission, starts: FloatArray) -> list
     """What no flight can do: start in (or at) an obstacle, aim at a target inside one,
     start or aim outside the geofence, fly outside its altitude band."""
     ids, r = mission.vehicle_ids(), mission.safety_radius
-    target = np.array([mission.target.position], dtype=np.float64)
+    aims = _written_targets(mission)
+    target = np.array([p for _, p in aims], dtype=np.float64).reshape(-1, 2)
     out: list[str] = []
 
     def starts_at(bad: np.ndarray, what: str) -> None:
@@ -690,14 +847,16 @@ def _geometry_problems(path: Path, mission: Mission, starts: FloatArray) -> list
     for o, obstacle in enumerate(mission.obstacles):
         near = f"within safety_radius {r:g} of obstacles[{o}]"
         starts_at(_clearance(obstacle, starts) < r, near)
-        if _clearance(obstacle, target)[0] < r:
-            out.append(f"{path}: target.position: is {near}: the leader can never reach it")
+        for (where, _), clear in zip(aims, _clearance(obstacle, target), strict=True):
+            if clear < r:
+                out.append(f"{path}: {where}: is {near}: the leader can never reach it")
     fence = mission.flight.geofence
     if fence.polygon is not None:
         polygon = np.array(fence.polygon, dtype=np.float64)
         starts_at(~_inside(starts, polygon), "outside flight.geofence.polygon")
-        if not _inside(target, polygon)[0]:
-            out.append(f"{path}: target.position: is outside flight.geofence.polygon")
+        for (where, _), inside in zip(aims, _inside(target, polygon), strict=True):
+            if not inside:
+                out.append(f"{path}: {where}: is outside flight.geofence.polygon")
     alts = mission.altitudes()
     if alts.min() < fence.min_alt or alts.max() > fence.max_alt:
         out.append(
@@ -705,6 +864,18 @@ def _geometry_problems(path: Path, mission: Mission, starts: FloatArray) -> list
             f"(altitude + layer_step per vehicle), outside flight.geofence's band "
             f"{fence.min_alt:g}..{fence.max_alt:g} m"
         )
+    return out
+
+
+def _written_targets(mission: Mission) -> list[tuple[str, tuple[float, float]]]:
+    """Every target point the file writes (positions, track waypoints), with its field."""
+    out: list[tuple[str, tuple[float, float]]] = []
+    for k, leg in enumerate(mission.route):
+        where = "target" if mission.legs is None else f"legs[{k}]"
+        if leg.position is not None:
+            out.append((f"{where}.position", leg.position))
+        for j, waypoint in enumerate(leg.track or ()):
+            out.append((f"{where}.track[{j}].position", waypoint.position))
     return out
 
 

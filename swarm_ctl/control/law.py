@@ -40,7 +40,7 @@ from swarm_ctl.control.geometry import (
     node_positions,
 )
 from swarm_ctl.control.jit import kernel
-from swarm_ctl.control.leader import LeaderChanged, LeaderMemory, update_leader
+from swarm_ctl.control.leader import LeaderChanged, LeaderMemory, hand_over, update_leader
 from swarm_ctl.control.params import (
     P_APPROACH_X,
     P_APPROACH_Y,
@@ -65,6 +65,8 @@ from swarm_ctl.control.params import (
     P_REACH,
     P_REP_RADIUS,
     P_SPACING,
+    P_TARGET_VX,
+    P_TARGET_VY,
     P_TARGET_X,
     P_TARGET_Y,
     P_TURN_X,
@@ -74,6 +76,7 @@ from swarm_ctl.control.params import (
     pack,
 )
 from swarm_ctl.control.plane import ComplexArray, to_complex, to_xy
+from swarm_ctl.control.target import TargetState
 
 BoolArray = NDArray[np.bool_]
 IntArray = NDArray[np.int64]
@@ -249,22 +252,31 @@ class Controller:
         vel: FloatArray,
         active: BoolArray,
         t: float,
+        target: TargetState | None = None,
     ) -> tuple[StepResult, ControllerMemory]:
         """One control step for all vehicles.
 
         pos: (N,2) measured positions [m, x east, y north]; NaN rows = unknown.
         vel: (N,2) the velocities the damping terms use: the commanded ones (see
             :func:`velocity_setpoint`). active: (N,) bool. t: time [s] (given, never read).
+        target: the target now (position and velocity); None: the fixed
+            ``params.target`` with velocity zero, the paper's case.
         Returns the result and the new memory (the old one is left untouched).
         """
         z, v, active = _sanitise(pos, vel, active)
-        lmem, events = update_leader(memory.leader, z, active, t, self.params)
+        packed, aim = self._packed, self.params.target
+        if target is not None:
+            packed = self._packed.copy()
+            packed[P_TARGET_X], packed[P_TARGET_Y] = target.position
+            packed[P_TARGET_VX], packed[P_TARGET_VY] = target.velocity
+            aim = (float(target.position[0]), float(target.position[1]))
+        lmem, events = update_leader(memory.leader, z, active, t, self.params, aim)
         leader = lmem.leader
         if leader < 0:
             return _idle(z.shape[0]), ControllerMemory(lmem, False)
         obstacles = self.obstacles
         rows, node_of, branch, error, alpha, n_nodes, lead_node = law_kernel(
-            z, v, active, leader, self._packed,
+            z, v, active, leader, packed,
             obstacles.centers, obstacles.radii, obstacles.seg_a, obstacles.seg_ab, obstacles.inv_ab,
         )  # fmt: skip
         formed, since, fevents = _formation_events(memory, error, t, self.params)
@@ -285,6 +297,26 @@ class Controller:
             events=events + fevents,
         )
         return result, new_memory
+
+    def begin_leg(
+        self,
+        memory: ControllerMemory,
+        pos: FloatArray,
+        active: BoolArray,
+        t: float,
+        keep_leader: bool,
+        target: TargetState | None = None,
+    ) -> tuple[ControllerMemory, tuple[Event, ...]]:
+        """The memory a new leg (this controller's parameters) starts from: unformed,
+        and the leader chosen again by the paper's rule, closest to the new target
+        (``target``, else ``params.target``), unless ``keep_leader``; a change is a
+        ``LeaderChanged`` with reason ``"leg"``."""
+        z, _, active = _sanitise(pos, np.zeros_like(pos), active)
+        aim = self.params.target
+        if target is not None:
+            aim = (float(target.position[0]), float(target.position[1]))
+        lmem, events = hand_over(memory.leader, z, active, t, aim, keep_leader)
+        return ControllerMemory(lmem, False), events
 
 
 #: Rows of the kernel's output block after the six terms.
@@ -317,6 +349,7 @@ def law_kernel(
     lead_node = leader_node(packed[P_CENTRED] > 0.5, n_nodes)  # eq. 4–6
     zl, vl = z[leader], v[leader]
     zt = complex(packed[P_TARGET_X], packed[P_TARGET_Y])
+    vt = complex(packed[P_TARGET_VX], packed[P_TARGET_VY])  # zero: the paper's fixed target
     a = complex(packed[P_APPROACH_X], packed[P_APPROACH_Y])
     turn = complex(packed[P_TURN_X], packed[P_TURN_Y])
     direction = line_direction(zl, zt, a, packed[P_REACH], turn)  # n_ld (eq. 2–4)
@@ -349,8 +382,8 @@ def law_kernel(
     )  # fmt: skip
     escape_kernel(rows[0], rows[3], receivers)
     yield_kernel(rows[1], normals, receivers)
-    rows[4, leader] = _target_attraction(
-        zl, vl, zt, packed[P_K_TARGET], packed[P_KD_TARGET], packed[P_REACH]
+    rows[4, leader] = _target_attraction(  # damping on v_l − v_t (eq. 10)
+        zl, vl - vt, zt, packed[P_K_TARGET], packed[P_KD_TARGET], packed[P_REACH]
     )
     rows[5, leader] = _orientation(zl, zt, a, packed[P_K_ORIENT])
     u = rows[ROW_U]
@@ -423,6 +456,7 @@ def step(
     vel: FloatArray,
     active: BoolArray,
     t: float,
+    target: TargetState | None = None,
 ) -> tuple[StepResult, ControllerMemory]:
     """Functional form of :meth:`Controller.step` (controllers cached per params)."""
-    return _controller(params).step(memory, pos, vel, active, t)
+    return _controller(params).step(memory, pos, vel, active, t, target)

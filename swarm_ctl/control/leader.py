@@ -25,7 +25,8 @@ SAMPLES_PER_WINDOW = 32
 class LeaderChanged:
     """The lead passed from ``old`` to ``new`` (row indices; old = −1 at start).
 
-    reason: ``"initial"``, ``"broken"`` or ``"trapped"``.
+    reason: ``"initial"``, ``"broken"``, ``"trapped"`` or ``"leg"`` (a new leg's
+    target is closer to another robot, see :func:`hand_over`).
     """
 
     t: float
@@ -98,20 +99,45 @@ def update_leader(
     active: BoolArray,
     t: float,
     params: ControlParams,
+    target: tuple[float, float] | None = None,
 ) -> tuple[LeaderMemory, tuple[LeaderChanged, ...]]:
-    """Elect, keep or replace the leader; returns the new memory and any event."""
+    """Elect, keep or replace the leader; returns the new memory and any event.
+
+    ``target``: where the target is now (None: ``params.target``, the fixed one)."""
+    aim = params.target if target is None else target
     old = memory.leader
     if old < 0 or old >= z.shape[0] or not active[old]:
-        new = elect(z, active, params.target)
+        new = elect(z, active, aim)
         if new < 0:
             return LeaderMemory(), ()
         reason = "initial" if old < 0 else "broken"
         return _take_office(new, t), (LeaderChanged(t, old, new, reason),)
     if t < memory.next_sample:
         return memory, ()
-    dist = abs(complex(z[old]) - point(params.target))
+    dist = abs(complex(z[old]) - point(aim))
     if trapped(memory, t, dist, params):
-        new = elect(z, active, params.target, exclude=old)
+        new = elect(z, active, aim, exclude=old)
         if new != old:
             return _take_office(new, t), (LeaderChanged(t, old, new, "trapped"),)
     return record(memory, t, dist, params), ()
+
+
+def hand_over(
+    memory: LeaderMemory,
+    z: ComplexArray,
+    active: BoolArray,
+    t: float,
+    target: tuple[float, float],
+    keep: bool,
+) -> tuple[LeaderMemory, tuple[LeaderChanged, ...]]:
+    """The leader for a new leg toward ``target``: the paper's rule again (the active
+    robot closest to the target), or the current leader if ``keep`` and it is active.
+    Either way its tenure starts now: progress toward the old target says nothing
+    about a trap on the way to the new one."""
+    old = memory.leader
+    alive = 0 <= old < z.shape[0] and bool(active[old])
+    new = old if keep and alive else elect(z, active, target)
+    if new < 0:
+        return LeaderMemory(), ()
+    events = () if new == old else (LeaderChanged(t, old, new, "leg"),)
+    return _take_office(new, t), events

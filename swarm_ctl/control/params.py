@@ -50,7 +50,7 @@ class ControlParams:
     angle: float  # δ_d [rad]
     lam: float  # λ, r_r = d − λ
     # target (eq. 10–15)
-    target: tuple[float, float]  # p_t
+    target: tuple[float, float]  # p_t (a moving target's is given per step instead)
     approach_angle: float  # β_d [rad]
     reach_radius: float  # r^τ
     # gains (Table I)
@@ -125,8 +125,10 @@ class ControlParams:
     P_MAX_ACCEL,
     P_RADIAL,
     P_CENTRED,
+    P_TARGET_VX,
+    P_TARGET_VY,
     P_SIZE,
-) = range(28)
+) = range(30)
 
 
 def pack(params: ControlParams) -> FloatArray:
@@ -163,6 +165,10 @@ def pack(params: ControlParams) -> FloatArray:
         P_MAX_ACCEL: params.max_accel,
         P_RADIAL: 1.0 if params.repulsion_damping == "radial" else 0.0,
         P_CENTRED: 1.0 if params.shape == "centred" else 0.0,
+        # the target's velocity v_t: zero for the paper's fixed target; a moving target
+        # is written per step (:meth:`swarm_ctl.control.law.Controller.step`)
+        P_TARGET_VX: 0.0,
+        P_TARGET_VY: 0.0,
     }
     vec = np.empty(P_SIZE, dtype=np.float64)
     for index, value in values.items():

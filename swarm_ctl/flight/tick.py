@@ -12,7 +12,8 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from swarm_ctl.control import Controller, ControllerMemory, ControlParams, StepResult
+from swarm_ctl.control import Controller, ControllerMemory, ControlParams, Event, StepResult
+from swarm_ctl.control.target import TargetState
 from swarm_ctl.control import velocity_setpoint as integrate_setpoint
 from swarm_ctl.flight.predict import Predictor
 from swarm_ctl.safety import envelope
@@ -65,6 +66,7 @@ class FormationTick:
         vel: FloatArray | None = None,
         damping_velocity: FloatArray | None = None,
         delay: FloatArray | None = None,
+        target: TargetState | None = None,
     ) -> TickResult:
         """Setpoints for every vehicle at time ``t`` from measured ``pos``, ``vel``, ``alt``.
 
@@ -73,17 +75,41 @@ class FormationTick:
         setpoint rule integrates from it, and the envelope limits the change from it.
         The law sees the predicted positions (``vel`` None: ``pos``; ``delay`` (N,): each
         vehicle's sample age plus round trip, None: no delay); the envelope judges the
-        measured ``pos``.
+        measured ``pos``. ``target``: the target now (None: the fixed ``params.target``);
+        the law sees it where it will be as far ahead as the vehicles, p_t + τ·v_t.
         """
         damping = v_prev if damping_velocity is None else damping_velocity
         self.predictor.record(v_prev)
         ahead = self.predictor.predict(pos, vel, delay)
-        law, self.memory = self.controller.step(self.memory, ahead, damping, active, t)
+        if target is not None and self.predictor.tau:
+            target = TargetState(target.position + self.predictor.tau * target.velocity,
+                                 target.velocity)  # fmt: skip
+        law, self.memory = self.controller.step(self.memory, ahead, damping, active, t, target)
         v = integrate_setpoint(v_prev, law.u, self.dt, self.params)
         if self.envelope is None:
             return TickResult(law, v, vz_request, None)
         out = envelope.apply(self.envelope, pos, alt, v, vz_request, v_prev, vz_prev, self.dt)
         return TickResult(law, out.v, out.vz, out)
+
+
+    def begin_leg(
+        self,
+        params: ControlParams,
+        t: float,
+        pos: FloatArray,
+        active: BoolArray,
+        keep_leader: bool,
+        target: TargetState | None = None,
+    ) -> tuple[Event, ...]:
+        """Fly the next leg's ``params`` from now on: the leader chosen again for its
+        target (or kept), the formation to be reached anew. The setpoints and the
+        predictor's record go on unchanged, so the switch is no jump in what is sent."""
+        self.params = params
+        self.controller = Controller(params)
+        self.memory, events = self.controller.begin_leg(
+            self.memory, pos, active, t, keep_leader, target
+        )
+        return events
 
 
 def altitude_rate(alt_setpoint: FloatArray, alt: FloatArray, max_climb: float) -> FloatArray:

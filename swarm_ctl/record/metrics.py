@@ -154,8 +154,14 @@ def compute_metrics(
     safety_radius: float,
     events: Sequence[object] | None = None,
     dropped: Mapping[int, float] | None = None,
+    legs: Sequence[Mapping[str, Any]] | None = None,
 ) -> dict[str, Any]:
     """The metrics.json dictionary (plain JSON types) for one recorded run.
+
+    The target figures (time_to_target, alpha_at_reach_deg, ...) judge the run against
+    the first leg's target where it starts; ``legs`` (the controller's own records,
+    :meth:`swarm_ctl.flight.legs.LegRecord.fields`) are each leg's figures against its
+    target as it moved, and go under ``"legs"``.
 
     ``dropped`` (mission id → time it left the formation) keeps the vehicles that left
     out of the formation figures from then on; they still count for the distances."""
@@ -191,4 +197,5 @@ def compute_metrics(
         "time_to_target": _first_time(traj.t, lead_dist <= params.reach_radius),
         "final_leader_distance_to_target": float(lead_dist[-1]),
         "leader_changes": _leader_changes(traj, events),
+        "legs": [dict(leg) for leg in legs or ()],
     }

@@ -8,8 +8,9 @@ exactly over each period (docs/control-law.md, "The velocity-setpoint rule").
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -18,6 +19,8 @@ from swarm_ctl.control import ControlParams, Event
 from swarm_ctl.control.jit import kernel
 from swarm_ctl.control.params import FloatArray
 from swarm_ctl.control.plane import ComplexArray, to_complex
+from swarm_ctl.control.target import Constant
+from swarm_ctl.flight.legs import LegPlan, Route
 from swarm_ctl.flight.tick import FormationTick
 from swarm_ctl.safety.envelope import Envelope
 
@@ -32,7 +35,9 @@ class SimResult:
     t: (T,) times; pos, vel: (T,N,2) measured positions/velocities; v_cmd: (T,N,2)
     setpoints; leader: (T,) leader row (−1 none); active: (T,N); alpha: (T,) rad;
     formation_error: (T,) metres (inf while a node is free); events: everything the
-    core reported, at every step (not only at output samples).
+    core reported, at every step (not only at output samples); target: (T,2) where the
+    target was; leg: (T,) the leg flown; legs: each leg's record
+    (:meth:`~swarm_ctl.flight.legs.LegRecord.fields`); leg_params: each leg's parameters.
     """
 
     t: FloatArray
@@ -47,6 +52,10 @@ class SimResult:
     params: ControlParams
     dt: float
     final_nodes: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
+    target: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
+    leg: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    legs: tuple[dict[str, Any], ...] = ()
+    leg_params: tuple[ControlParams, ...] = ()
 
 
 @dataclass
@@ -60,6 +69,8 @@ class _Recorder:
     active: list[NDArray[np.bool_]] = field(default_factory=list)
     alpha: list[float] = field(default_factory=list)
     error: list[float] = field(default_factory=list)
+    target: list[tuple[float, float]] = field(default_factory=list)
+    leg: list[int] = field(default_factory=list)
 
     def add(
         self,
@@ -71,7 +82,11 @@ class _Recorder:
         active: NDArray[np.bool_],
         alpha: float,
         error: float,
+        target: tuple[float, float],
+        leg: int,
     ) -> None:
+        self.target.append(target)
+        self.leg.append(leg)
         self.t.append(t)
         self.pos.append(pos.copy())
         self.vel.append(vel.copy())
@@ -97,6 +112,8 @@ def simulate(
     envelope: Envelope | None = None,
     altitudes: FloatArray | None = None,
     progress: ProgressCallback | None = None,
+    legs: Sequence[LegPlan] | None = None,
+    formation_timeout: float = 120.0,
 ) -> SimResult:
     """Fly N point masses from ``start`` (N,2) for ``duration`` seconds of simulated time.
 
@@ -109,12 +126,18 @@ def simulate(
     envelope: the safety envelope every setpoint passes, as in ``fly`` (None: the bare
     law), with each vehicle flying at ``altitudes`` (default: all at 0).
     progress: called as progress(t, duration) about a hundred times per run.
+    legs: the legs flown in turn (:mod:`swarm_ctl.flight.legs`, ``params`` is then the
+    first one's); None: one leg to the fixed ``params.target``. After the last leg's
+    hold the swarm stays with its target until ``duration``.
     """
     if damping not in DAMPING_SOURCES:
         raise ValueError(f"damping must be one of {DAMPING_SOURCES}, not {damping!r}")
     if dt <= 0 or duration < 0 or lag < 0:
         raise ValueError("dt must be > 0, duration and lag >= 0")
-    tick = FormationTick(params, envelope, dt, lead=lag if lead is None else lead)
+    if legs is None:
+        legs = (LegPlan(0, params, Constant(params.target), 0.0, False),)
+    route = Route(tuple(legs), formation_timeout)
+    tick = FormationTick(legs[0].params, envelope, dt, lead=lag if lead is None else lead)
     n = start.shape[0]
     alt = np.zeros(n) if altitudes is None else np.asarray(altitudes, dtype=np.float64)
     no_climb = np.zeros(n)
@@ -138,12 +161,23 @@ def simulate(
         t = k * dt
         if dropping:
             active = t < drop_at
-        out = tick.step(t, pos, alt, v_cmd, no_climb, no_climb, active, vel, damp_source)
+        target = route.target(t)
+        out = tick.step(
+            t, pos, alt, v_cmd, no_climb, no_climb, active, vel, damp_source, target=target
+        )
         res = out.law
         if res.events:
             events.extend(res.events)
         if k % rec.every == 0 or k == steps:
-            rec.add(t, pos, vel, v_cmd, res.leader, active, res.alpha, res.formation_error)
+            aim = route.target_position(t)
+            error = res.formation_error
+            rec.add(t, pos, vel, v_cmd, res.leader, active, res.alpha, error, aim, route.index)
+        lead_pos = pos[res.leader] if res.leader >= 0 else None
+        if route.update(t, res, lead_pos, tick.memory.formed) == "next":
+            leg = route.leg
+            events.extend(
+                tick.begin_leg(leg.params, t, pos, active, leg.keep_leader, route.target(t))
+            )
         if k == steps:
             break
         v_cmd[:] = out.v
@@ -167,6 +201,10 @@ def simulate(
         params=params,
         dt=dt,
         final_nodes=res.nodes,
+        target=np.asarray(rec.target, dtype=np.float64).reshape(-1, 2),
+        leg=np.asarray(rec.leg, dtype=np.int64),
+        legs=tuple(route.summary()),
+        leg_params=tuple(leg.params for leg in legs),
     )
 
 

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from swarm_ctl.flight.legs import plans
 from swarm_ctl.mission import Mission
 from swarm_ctl.record.metrics import compute_metrics
 from swarm_ctl.record.plots import plot_alpha, plot_trajectories
@@ -55,6 +56,8 @@ def simulate_mission(
         envelope=Envelope.from_mission(mission),
         altitudes=mission.altitudes(),
         progress=progress,
+        legs=plans(mission),
+        formation_timeout=mission.flight.formation_timeout,
     )
 
 
@@ -74,7 +77,7 @@ def run_simulation(mission: Mission, out_dir: str | Path, progress: bool = True)
     with TrajectoryWriter(out / "trajectory.csv", ids) as writer:
         writer.write_block(traj.t, traj.pos, traj.vel, traj.leader)
     params = result.params
-    metrics = compute_metrics(traj, params, mission.safety_radius, result.events)
+    metrics = compute_metrics(traj, params, mission.safety_radius, result.events, legs=result.legs)
     metrics["mission"] = mission.name
     metrics["dt"] = result.dt
     metrics["wall_time_s"] = round(wall, 4)

@@ -122,9 +122,10 @@ def scene(
             "lon_deg": mission.home.lon,
             "alt_m": mission.home.alt,
         },
-        "target_m": _xy(*mission.target.position),
-        "approach_angle_rad": num(mission.target.approach_angle, _RAD),
-        "reach_radius_m": num(mission.target.reach_radius),
+        # the first leg's target where it starts (the live state is in each snapshot)
+        "target_m": _xy(*mission.control_params.target),
+        "approach_angle_rad": num(mission.route[0].approach_angle, _RAD),
+        "reach_radius_m": num(mission.route[0].reach_radius),
         "spacing_m": num(mission.formation.spacing),
         "active_radius_m": num(mission.formation.spacing / 2.0),
         "shape": mission.formation.shape,
