@@ -24,7 +24,9 @@ class TargetState(NamedTuple):
     velocity: FloatArray
 
 
-def target_state(position: tuple[float, float], velocity: tuple[float, float] = (0.0, 0.0)) -> TargetState:
+def target_state(
+    position: tuple[float, float], velocity: tuple[float, float] = (0.0, 0.0)
+) -> TargetState:
     """A :class:`TargetState` from two pairs (a fresh float64 array each)."""
     return TargetState(np.array(position, dtype=np.float64), np.array(velocity, dtype=np.float64))
 

@@ -64,6 +64,8 @@ class FlightResult:
     worst_tick_lag: float = 0.0  # vehicle s: the longest stall of the control loop
     final_formation_error: float = math.inf  # of the vehicles still in the formation
     t_end: float = 0.0
+    #: each leg begun, as :meth:`swarm_ctl.flight.legs.LegRecord.fields`
+    legs: list[dict[str, Any]] = field(default_factory=list)
     #: the pre-flight check's verdicts, once it has run
     preflight: CheckReport | None = None
     #: the pre-flight check stopped the mission: too few vehicles ready, or wrong ids

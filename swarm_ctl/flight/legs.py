@@ -18,7 +18,7 @@ from typing import Any, Literal
 import numpy as np
 
 from swarm_ctl.control import ControlParams, StepResult
-from swarm_ctl.control.target import TargetMotion, TargetState, target_state
+from swarm_ctl.control.target import TargetMotion, TargetState
 from swarm_ctl.mission import Mission
 
 Transition = Literal["reached", "hold", "next", "done"]
@@ -207,11 +207,11 @@ class Route:
         self.records.append(LegRecord(self.index, t))
         return "next"
 
+    def start(self, t: float) -> None:
+        """The first leg begins at ``t`` (the formation phase's first tick)."""
+        self.t0 = t
+        self.records[0].t_start = t
+
     def summary(self) -> list[dict[str, Any]]:
         """Every leg begun so far, as :meth:`LegRecord.fields`."""
         return [r.fields() for r in self.records]
-
-
-def fixed_state(params: ControlParams) -> TargetState:
-    """The fixed target of ``params`` as a state (velocity zero)."""
-    return target_state(params.target)

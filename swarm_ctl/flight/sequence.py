@@ -19,6 +19,7 @@ import numpy as np
 from swarm_ctl.clock import Ticker
 from swarm_ctl.flight import actions, bringup, check, outcome, timebase
 from swarm_ctl.flight.journal import FlightLogLike, FlightResult, Journal, Phase
+from swarm_ctl.flight.legs import Route, plans
 from swarm_ctl.flight.operator import OPERATOR_ACTIONS
 from swarm_ctl.flight.predict import stop_point
 from swarm_ctl.flight.signals import Stopped, unless_stopped
@@ -79,6 +80,7 @@ class Flight:
         self.params = mission.control_params
         self.dt = 1.0 / self.settings.control_rate
         self.envelope = envelope.Envelope.from_mission(mission)
+        self.route = Route(plans(mission), self.settings.formation_timeout)
         self.tick = FormationTick(
             self.params, self.envelope, self.dt, lead=self.settings.response_time
         )
@@ -347,12 +349,10 @@ class Flight:
     # -- airborne phases ------------------------------------------------------------------
 
     async def _airborne(self) -> None:
-        """Climb, then fly the formation to the target, then hold there."""
+        """Climb, then fly the formation to each leg's target and hold there."""
         self._set_phase(Phase.CLIMB)
         self.t_start = self.clock.now()
         ticker = Ticker(self.clock, self.dt)
-        arrived_at: float | None = None
-        hold_until = math.inf
         while True:
             t = await ticker.wait()
             self._check_stop()
@@ -362,20 +362,49 @@ class Flight:
                 if not climbed(self.alt_sp, alt, self.active):
                     self._climb_tick(pos, alt)
                 else:  # the formation's first tick is this one: no phase without a law
-                    self._set_phase(Phase.FORMATION)
+                    self.route.start(t)
+                    self._set_phase(Phase.FORMATION, leg=0)
                     self.v_cmd = np.where(self.active[:, None], self.fleet.vel, 0.0)
             if self.phase is not Phase.CLIMB:
                 self._formation_tick(t, pos, alt, self.dt)
-                if self.phase is Phase.FORMATION:
-                    arrived_at = self._check_arrival(t, pos, arrived_at)
-                    if self.phase is Phase.HOLD:
-                        hold_until = t + self.settings.hold_time
-                elif t >= hold_until:
+                if self._leg_step(t, pos):
                     return
             if t - self.t_start > self.settings.timeout:
                 raise Abort(f"flight timeout after {self.settings.timeout:g} s")
             self.result.late_ticks = ticker.late
             self.result.worst_tick_lag = ticker.worst_lag
+
+    def _leg_step(self, t: float, pos: FloatArray) -> bool:
+        """The route's verdict on this tick (:class:`~swarm_ctl.flight.legs.Route`): the
+        leader at the leg's target, the hold begun, the next leg begun; True when the
+        last leg's hold is over."""
+        assert self.last is not None
+        law, route = self.last.law, self.route
+        lead_pos = pos[law.leader] if law.leader >= 0 else None
+        formed = self.tick.memory.formed  # the core's FormationReached (hysteresis inside)
+        change = route.update(t, law, lead_pos, formed)
+        leg = route.index
+        if change == "reached":
+            self.result.arrived = True
+            self.journal.event("info", message="leader reached the target", leg=leg)
+        elif change == "hold":
+            self._set_phase(Phase.HOLD, formed=formed, leg=leg)
+        elif change in ("next", "done"):
+            self.result.legs = route.summary()
+            done = route.records[-1 if change == "done" else -2]
+            self.journal.event("leg", **done.fields())
+            if change == "done":
+                return True
+            self.result.arrived = self.result.formed = False  # judged at the last leg
+            plan = route.leg
+            active = self.active
+            for ev in self.tick.begin_leg(
+                plan.params, t, pos, active, plan.keep_leader, route.target(t)
+            ):
+                self.journal.core_event(ev)
+            self.params = plan.params
+            self._set_phase(Phase.FORMATION, leg=leg)
+        return False
 
     def _supervise(self, t: float) -> None:
         drops = supervisor.check(
@@ -416,8 +445,9 @@ class Flight:
             pos[silent] = stop_point(pos[silent], vel[silent], self.params.max_accel)
             vel[silent] = 0.0
         tick = self.tick.step(
-            t, pos, alt, self.v_cmd, vz, self.vz_cmd, self.active, vel, delay=delay
-        )
+            t, pos, alt, self.v_cmd, vz, self.vz_cmd, self.active, vel, delay=delay,
+            target=self.route.target(t),
+        )  # fmt: skip
         assert tick.envelope is not None  # the flight always has one
         self._send(tick.envelope)
         self.last = tick
@@ -461,22 +491,6 @@ class Flight:
             p, v = p.copy(), v.copy()
             p[stale] = v[stale] = np.nan
         self.log.states(t, vehicle_ids, p, v, leader_vehicle_id)
-
-    def _check_arrival(self, t: float, pos: FloatArray, arrived_at: float | None) -> float | None:
-        leader = self.last.law.leader if self.last is not None else -1
-        if leader < 0:
-            return arrived_at
-        d = float(np.hypot(*(pos[leader] - self.params.target)))
-        if d > self.params.reach_radius:
-            return arrived_at
-        if arrived_at is None:
-            arrived_at = t
-            self.result.arrived = True
-            self.journal.event("info", message="leader reached the target")
-        formed = self.tick.memory.formed  # the core's FormationReached (hysteresis inside)
-        if formed or t - arrived_at > self.settings.formation_timeout:
-            self._set_phase(Phase.HOLD, formed=formed)
-        return arrived_at
 
     # -- the end ------------------------------------------------------------------------
 
@@ -538,7 +552,7 @@ class Flight:
             link_timeout=self.settings.link_timeout,
             phase=str(self.phase),
             law=self.last.law if self.last is not None else None,
-            target=self.params.target,
+            target=self.route.target_position(self.clock.now()),
             drops={d.index: d.reason for d in self.result.drops},
             message=self.journal.message,
             v_cmd=self.v_cmd,

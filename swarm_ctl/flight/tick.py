@@ -13,8 +13,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from swarm_ctl.control import Controller, ControllerMemory, ControlParams, Event, StepResult
-from swarm_ctl.control.target import TargetState
 from swarm_ctl.control import velocity_setpoint as integrate_setpoint
+from swarm_ctl.control.target import TargetState
 from swarm_ctl.flight.predict import Predictor
 from swarm_ctl.safety import envelope
 from swarm_ctl.safety.envelope import Envelope, EnvelopeResult
@@ -90,7 +90,6 @@ class FormationTick:
             return TickResult(law, v, vz_request, None)
         out = envelope.apply(self.envelope, pos, alt, v, vz_request, v_prev, vz_prev, self.dt)
         return TickResult(law, out.v, out.vz, out)
-
 
     def begin_leg(
         self,

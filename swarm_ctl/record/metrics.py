@@ -8,9 +8,10 @@ the nodes the controller aimed at. The metrics and their definitions: ``docs/met
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -25,12 +26,34 @@ FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
 
-def alpha_series(traj: Trajectory, params: ControlParams) -> FloatArray:
+class RouteTrace(NamedTuple):
+    """Which leg each sample of a trajectory flew and where its target was then, so a
+    run of several legs or a moving target is judged sample by sample against its own
+    leg's formation and target (None in the functions below: one fixed target)."""
+
+    leg: NDArray[np.int64]  # (T,)
+    target: FloatArray  # (T, 2)
+    params: tuple[ControlParams, ...]  # per leg
+
+    def at(self, k: int) -> ControlParams:
+        """Sample ``k``'s leg parameters with its target where it was."""
+        params = self.params[int(self.leg[k])]
+        aim = (float(self.target[k, 0]), float(self.target[k, 1]))
+        return params if aim == params.target else dataclasses.replace(params, target=aim)
+
+
+def _params_at(params: ControlParams, route: RouteTrace | None, k: int) -> ControlParams:
+    return params if route is None else route.at(k)
+
+
+def alpha_series(
+    traj: Trajectory, params: ControlParams, route: RouteTrace | None = None
+) -> FloatArray:
     """α(t) in radians for every sample (NaN where no leader is known)."""
     out = np.full(traj.t.size, np.nan)
     for k, lead in enumerate(traj.leader):
         if lead >= 0 and np.isfinite(traj.pos[k, lead]).all():
-            out[k] = approach_error(complex(*traj.pos[k, lead]), params)
+            out[k] = approach_error(complex(*traj.pos[k, lead]), _params_at(params, route, k))
     return out
 
 
@@ -45,7 +68,10 @@ def in_formation(traj: Trajectory, dropped: Mapping[int, float] | None) -> BoolA
 
 
 def formation_error_series(
-    traj: Trajectory, params: ControlParams, members: BoolArray | None = None
+    traj: Trajectory,
+    params: ControlParams,
+    members: BoolArray | None = None,
+    route: RouteTrace | None = None,
 ) -> FloatArray:
     """Largest node-to-nearest-vehicle distance per sample (inf without a leader), the
     formation being the ``members`` (T, N) of each sample (default: every vehicle)."""
@@ -57,7 +83,8 @@ def formation_error_series(
         if lead < 0 or not known[lead]:
             continue
         pts = traj.pos[k][known]
-        nodes = formation_nodes(complex(*traj.pos[k, lead]), int(known.sum()), params)
+        here = _params_at(params, route, k)
+        nodes = formation_nodes(complex(*traj.pos[k, lead]), int(known.sum()), here)
         if pts.shape[0] > 64:
             dist, _ = cKDTree(pts).query(nodes)
         else:
@@ -155,6 +182,7 @@ def compute_metrics(
     events: Sequence[object] | None = None,
     dropped: Mapping[int, float] | None = None,
     legs: Sequence[Mapping[str, Any]] | None = None,
+    route: RouteTrace | None = None,
 ) -> dict[str, Any]:
     """The metrics.json dictionary (plain JSON types) for one recorded run.
 
@@ -166,14 +194,19 @@ def compute_metrics(
     ``dropped`` (mission id → time it left the formation) keeps the vehicles that left
     out of the formation figures from then on; they still count for the distances."""
     members = in_formation(traj, dropped)
-    err = formation_error_series(traj, params, members)
-    alpha = alpha_series(traj, params)
+    err = formation_error_series(traj, params, members, route)
+    alpha = alpha_series(traj, params, route)
     tol = FORMATION_TOLERANCE * params.spacing
     pairs = _pairs(traj, safety_radius)
     obstacles = _obstacles(traj, params, safety_radius)
     lead_pos = traj.pos[np.arange(traj.t.size), np.maximum(traj.leader, 0)]
-    lead_dist = np.hypot(lead_pos[:, 0] - params.target[0], lead_pos[:, 1] - params.target[1])
-    reach = np.flatnonzero((lead_dist <= params.reach_radius) & (traj.leader >= 0))
+    aim = np.broadcast_to(np.asarray(params.target), lead_pos.shape)
+    first_leg = np.ones(traj.t.size, dtype=bool)
+    if route is not None:
+        aim, first_leg = route.target, route.leg == 0
+    lead_dist = np.hypot(*(lead_pos - aim).T)
+    at_target = (lead_dist <= params.reach_radius) & first_leg
+    reach = np.flatnonzero(at_target & (traj.leader >= 0))
     alpha_reach = float(np.degrees(alpha[reach[0]])) if reach.size else None
     final_err = float(err[-1])
     return {
@@ -194,7 +227,7 @@ def compute_metrics(
         },
         "final_alpha_deg": float(np.degrees(alpha[-1])) if np.isfinite(alpha[-1]) else None,
         "alpha_at_reach_deg": alpha_reach,
-        "time_to_target": _first_time(traj.t, lead_dist <= params.reach_radius),
+        "time_to_target": _first_time(traj.t, at_target),
         "final_leader_distance_to_target": float(lead_dist[-1]),
         "leader_changes": _leader_changes(traj, events),
         "legs": [dict(leg) for leg in legs or ()],

@@ -10,6 +10,7 @@ Uses matplotlib's Agg backend (no display needed).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -24,7 +25,7 @@ from matplotlib.patches import Circle as CirclePatch
 
 from swarm_ctl.control import Circle, ControlParams, LeaderChanged
 from swarm_ctl.control.geometry import formation_nodes
-from swarm_ctl.record.metrics import alpha_series
+from swarm_ctl.record.metrics import RouteTrace, alpha_series
 from swarm_ctl.record.trajectory import Trajectory
 
 MARKERS = ("s", "^", "D", "o", "v", "p", "h", "<", ">", "*", "P", "X")
@@ -44,7 +45,22 @@ def _draw_obstacles(ax: Axes, params: ControlParams) -> None:
             ax.plot(pts[:, 0], pts[:, 1], color="black", lw=3, zorder=3, solid_capstyle="round")
 
 
-def _draw_target(ax: Axes, params: ControlParams, span: float) -> None:
+def _draw_route(ax: Axes, params: ControlParams, route: RouteTrace | None, span: float) -> None:
+    """Every leg's target where it began; a moving target's path dotted."""
+    if route is None:
+        _draw_target(ax, params, span)
+        return
+    ax.plot(*route.target.T, ls=":", color="darkgoldenrod", lw=1.2, label="target's path")
+    for leg, leg_params in enumerate(route.params):
+        rows = np.flatnonzero(route.leg == leg)
+        if rows.size:
+            at = dataclasses.replace(leg_params, target=tuple(route.target[rows[-1]]))
+            _draw_target(ax, at, span, first=leg == 0)
+            ax.annotate(f"leg {leg + 1}", at.target, textcoords="offset points",
+                        xytext=(8, 6), fontsize=8)  # fmt: skip
+
+
+def _draw_target(ax: Axes, params: ControlParams, span: float, first: bool = True) -> None:
     tx, ty = params.target
     a = (math.cos(params.approach_angle), math.sin(params.approach_angle))
     ax.plot(
@@ -53,13 +69,15 @@ def _draw_target(ax: Axes, params: ControlParams, span: float) -> None:
         ls="--",
         color="grey",
         lw=0.8,
-        label="approach line (β_d)",
+        label="approach line (β_d)" if first else None,
     )
-    ax.plot(tx, ty, marker="*", ms=16, color="gold", mec="black", zorder=5, label="target")
+    label = "target" if first else None
+    ax.plot(tx, ty, marker="*", ms=16, color="gold", mec="black", zorder=5, label=label)
     ax.add_patch(CirclePatch((tx, ty), params.reach_radius, fill=False, ls=":", color="grey"))
 
 
 def _draw_nodes(ax: Axes, traj: Trajectory, params: ControlParams, k: int, first: bool) -> None:
+    """The nodes the controller aimed at at sample ``k`` (``params``: that sample's)."""
     lead = int(traj.leader[k])
     if lead < 0:
         return
@@ -86,8 +104,10 @@ def plot_trajectories(
     events: Sequence[object] = (),
     title: str = "",
     snapshots: int = 5,
+    route: RouteTrace | None = None,
 ) -> Path:
-    """Write the trajectory figure (PNG) and return its path."""
+    """Write the trajectory figure (PNG) and return its path (``route``: the legs and
+    the target per sample, for a run of several legs or a moving target)."""
     fig, ax = plt.subplots(figsize=(10, 8))
     cmap = plt.get_cmap("tab10")
     n = traj.ids.size
@@ -117,7 +137,7 @@ def plot_trajectories(
             label=f"id {traj.ids[i]}" if n <= 12 else None,
         )
     for j, k in enumerate(snaps):
-        _draw_nodes(ax, traj, params, k, first=j == 0)
+        _draw_nodes(ax, traj, params if route is None else route.at(k), k, first=j == 0)
         lead = int(traj.leader[k])
         if lead >= 0:
             ax.annotate(
@@ -132,7 +152,7 @@ def plot_trajectories(
     _draw_obstacles(ax, params)
     finite = traj.pos[np.isfinite(traj.pos).all(axis=2)]
     span = float(np.ptp(finite[:, 0])) if finite.size else 100.0
-    _draw_target(ax, params, max(span, 1.0))
+    _draw_route(ax, params, route, max(span, 1.0))
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x east [m]")
     ax.set_ylabel("y north [m]")
@@ -167,9 +187,10 @@ def plot_alpha(
     *,
     events: Sequence[object] = (),
     title: str = "",
+    route: RouteTrace | None = None,
 ) -> Path:
     """Write α(t) in degrees (Fig. 7) with leader changes marked; return the path."""
-    alpha = np.degrees(alpha_series(traj, params))
+    alpha = np.degrees(alpha_series(traj, params, route))
     fig, ax = plt.subplots(figsize=(9, 4))
     ax.plot(traj.t, alpha, color="tab:blue", lw=1.2, label="α")
     ax.axhline(0.0, color="grey", lw=0.6)

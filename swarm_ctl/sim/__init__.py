@@ -7,6 +7,13 @@
 """
 
 from swarm_ctl.sim.engine import SimResult, simulate
-from swarm_ctl.sim.run import run_simulation, simulate_mission, to_trajectory
+from swarm_ctl.sim.run import route_trace, run_simulation, simulate_mission, to_trajectory
 
-__all__ = ["SimResult", "run_simulation", "simulate", "simulate_mission", "to_trajectory"]
+__all__ = [
+    "SimResult",
+    "route_trace",
+    "run_simulation",
+    "simulate",
+    "simulate_mission",
+    "to_trajectory",
+]

@@ -20,7 +20,7 @@ import numpy as np
 
 from swarm_ctl.flight.legs import plans
 from swarm_ctl.mission import Mission
-from swarm_ctl.record.metrics import compute_metrics
+from swarm_ctl.record.metrics import RouteTrace, compute_metrics
 from swarm_ctl.record.plots import plot_alpha, plot_trajectories
 from swarm_ctl.record.trajectory import Trajectory, TrajectoryWriter
 from swarm_ctl.safety.envelope import Envelope
@@ -36,6 +36,14 @@ def to_trajectory(result: SimResult, ids: list[int]) -> Trajectory:
         vel=result.vel,
         leader=result.leader,
     )
+
+
+def route_trace(result: SimResult) -> RouteTrace | None:
+    """The simulated run's legs and target per sample (None: one fixed target, judged
+    against ``params.target`` as the paper's figures are)."""
+    if len(result.leg_params) <= 1 and bool(np.all(result.target == result.params.target)):
+        return None
+    return RouteTrace(result.leg, result.target, result.leg_params)
 
 
 def simulate_mission(
@@ -77,7 +85,10 @@ def run_simulation(mission: Mission, out_dir: str | Path, progress: bool = True)
     with TrajectoryWriter(out / "trajectory.csv", ids) as writer:
         writer.write_block(traj.t, traj.pos, traj.vel, traj.leader)
     params = result.params
-    metrics = compute_metrics(traj, params, mission.safety_radius, result.events, legs=result.legs)
+    trace = route_trace(result)
+    metrics = compute_metrics(
+        traj, params, mission.safety_radius, result.events, legs=result.legs, route=trace
+    )
     metrics["mission"] = mission.name
     metrics["dt"] = result.dt
     metrics["wall_time_s"] = round(wall, 4)
@@ -86,9 +97,13 @@ def run_simulation(mission: Mission, out_dir: str | Path, progress: bool = True)
     events = [{"type": type(e).__name__, **asdict(e)} for e in result.events]
     (out / "events.json").write_text(json.dumps(events, indent=2) + "\n", encoding="utf-8")
     plot_trajectories(
-        traj, params, out / "trajectories.png", events=result.events, title=mission.name
-    )
-    plot_alpha(traj, params, out / "alpha.png", events=result.events, title=f"{mission.name}: α(t)")
+        traj, params, out / "trajectories.png", events=result.events, title=mission.name,
+        route=trace,
+    )  # fmt: skip
+    plot_alpha(
+        traj, params, out / "alpha.png", events=result.events, title=f"{mission.name}: α(t)",
+        route=trace,
+    )  # fmt: skip
     return metrics
 
 
