@@ -24,6 +24,7 @@ from typing import Any, Literal
 from swarm_ctl.clock import VehicleClock
 from swarm_ctl.control import Controller
 from swarm_ctl.flight import check as preflight_check
+from swarm_ctl.flight import legs
 from swarm_ctl.flight.embedded_stub import EmbeddedStub, StubOptions, wiring_for
 from swarm_ctl.flight.journal import FlightResult
 from swarm_ctl.flight.operator import OperatorChannel
@@ -333,8 +334,18 @@ def _finish_log(
         params = mission.control_params
         traj = read_trajectory(path)
         dropped = {d.vehicle_id: d.t for d in result.drops}  # the trajectory's clock
+        starts = [leg["t_start"] for leg in result.legs]
+        trace = legs.route_trace(legs.plans(mission), starts, traj.t)
         metrics.update(
-            compute_metrics(traj, params, mission.safety_radius, result.core_events, dropped)
+            compute_metrics(
+                traj,
+                params,
+                mission.safety_radius,
+                result.core_events,
+                dropped,
+                legs=result.legs,
+                route=trace,
+            )
         )
         plot_trajectories(
             traj,
@@ -342,6 +353,7 @@ def _finish_log(
             log.directory / "trajectories.png",
             events=result.core_events,
             title=f"{mission.name} (flown)",
+            route=trace,
         )
         plot_alpha(
             traj,
@@ -349,6 +361,7 @@ def _finish_log(
             log.directory / "alpha.png",
             events=result.core_events,
             title=f"{mission.name} (flown): α(t)",
+            route=trace,
         )
     (log.directory / "metrics.json").write_text(json.dumps(metrics, indent=2, default=str) + "\n")
     return metrics

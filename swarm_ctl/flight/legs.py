@@ -20,6 +20,7 @@ import numpy as np
 from swarm_ctl.control import ControlParams, StepResult
 from swarm_ctl.control.target import TargetMotion, TargetState
 from swarm_ctl.mission import Mission
+from swarm_ctl.record.metrics import RouteTrace
 
 Transition = Literal["reached", "hold", "next", "done"]
 
@@ -215,3 +216,23 @@ class Route:
     def summary(self) -> list[dict[str, Any]]:
         """Every leg begun so far, as :meth:`LegRecord.fields`."""
         return [r.fields() for r in self.records]
+
+
+def route_trace(legs: tuple[LegPlan, ...], starts: list[float], t: np.ndarray) -> RouteTrace | None:
+    """Each sample's leg and target from the times the legs began (a flight's log):
+    None for one fixed target, which the metrics judge as the paper's figures are.
+    A live target's samples stand where its leg's parameters put it (its log is the
+    ``target`` events)."""
+    if len(legs) == 1 and not legs[0].moving:
+        return None
+    begun = np.asarray(starts or [0.0], dtype=np.float64)
+    leg = np.clip(np.searchsorted(begun, t, side="right") - 1, 0, len(begun) - 1)
+    target = np.empty((t.size, 2))
+    for k, (when, row) in enumerate(zip(t, leg, strict=True)):
+        plan = legs[int(row)]
+        motion = plan.motion
+        if motion is None:
+            target[k] = plan.params.target
+        else:
+            target[k] = motion.state(float(when - begun[row])).position
+    return RouteTrace(leg.astype(np.int64), target, tuple(p.params for p in legs))

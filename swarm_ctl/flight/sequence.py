@@ -363,6 +363,7 @@ class Flight:
                     self._climb_tick(pos, alt)
                 else:  # the formation's first tick is this one: no phase without a law
                     self.route.start(t)
+                    self.result.legs = self.route.summary()
                     self._set_phase(Phase.FORMATION, leg=0)
                     self.v_cmd = np.where(self.active[:, None], self.fleet.vel, 0.0)
             if self.phase is not Phase.CLIMB:
@@ -384,13 +385,14 @@ class Flight:
         formed = self.tick.memory.formed  # the core's FormationReached (hysteresis inside)
         change = route.update(t, law, lead_pos, formed)
         leg = route.index
+        if change is not None:
+            self.result.legs = route.summary()
         if change == "reached":
             self.result.arrived = True
             self.journal.event("info", message="leader reached the target", leg=leg)
         elif change == "hold":
             self._set_phase(Phase.HOLD, formed=formed, leg=leg)
         elif change in ("next", "done"):
-            self.result.legs = route.summary()
             done = route.records[-1 if change == "done" else -2]
             self.journal.event("leg", **done.fields())
             if change == "done":

@@ -35,12 +35,21 @@ from tests.fly.conftest import ROOT, fly_file, lean
 
 STUB_LAG = 0.25  # sitl_stub's velocity time constant (asserted below)
 SPEED = 6.0
-#: Every shipped mission the bundled stub can fly (the compose_* files name the docker
-#: stack's links; tests/test_docker.py holds them to line_formation.yaml).
+
+
+def _one_fixed_target(path: Path) -> bool:
+    """A mission of the paper's kind: one leg to a target that does not move (the
+    missions of several legs or a moving target are flown by test_fly_legs.py)."""
+    route = load_mission(path).route
+    return len(route) == 1 and route[0].motion is not None and not route[0].motion.moving
+
+
+#: Every shipped single-target mission the bundled stub can fly (the compose_* files
+#: name the docker stack's links; tests/test_docker.py holds them to line_formation.yaml).
 MISSIONS = sorted(
     str(p.relative_to(ROOT / "missions"))
     for p in (ROOT / "missions").rglob("*.yaml")
-    if not p.name.startswith("compose_")
+    if not p.name.startswith("compose_") and _one_fixed_target(p)
 )
 
 
