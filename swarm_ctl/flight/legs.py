@@ -89,6 +89,7 @@ class LegRecord:
             "time_to_target": since(self.t_reached),
             "time_to_formation": since(self.t_formed),
             "alpha_at_reach_deg": _rounded(alpha, 4),
+            "time_to_hold": since(self.t_hold),
             "formed_at_hold": self.formed_at_hold,
             "duration": since(self.t_end),
             "max_formation_error_held": _rounded(self.max_error_held, 4)
