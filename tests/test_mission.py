@@ -295,3 +295,39 @@ def test_some_links_and_no_shared_one_is_refused(tmp_path: Path) -> None:
     data = _listed({"id": 1, "start": [0, 0], "link": SHARED}, {"id": 2, "start": [10, 0]})
     (line,) = problems(tmp_path, data)
     assert "give a link for every vehicle" in line and "vehicles.link" in line
+
+
+def test_a_single_target_is_one_leg_and_legs_override_the_formation(tmp_path: Path) -> None:
+    one = load_mission(write(tmp_path, BASE))
+    assert len(one.route) == 1 and one.route[0].position == (100.0, 0.0)
+    assert one.leg_params(0) == one.control_params
+    legs = {k: v for k, v in BASE.items() if k != "target"}
+    legs["legs"] = [
+        {"position": [100, 0], "approach_angle": "0deg", "reach_radius": 5, "hold_time": 2},
+        {"position": [100, 80], "approach_angle": "90deg", "reach_radius": 5,
+         "formation": {"shape": "centred", "angle": "60deg"}, "keep_leader": True},
+    ]  # fmt: skip
+    m = load_mission(write(tmp_path, legs))
+    assert [leg.hold_time for leg in m.route] == [2.0, None]
+    second = m.leg_params(1)
+    assert second.shape == "centred" and second.angle == pytest.approx(math.radians(60))
+    assert second.spacing == 10 and second.target == (100.0, 80.0)
+    assert second.approach_angle == pytest.approx(math.pi / 2) and m.route[1].keep_leader
+    assert m.control_params == m.leg_params(0)
+
+
+def test_moving_targets_give_their_motion(tmp_path: Path) -> None:
+    moving = {**BASE, "target": {**BASE["target"], "velocity": [2, 0]}}
+    motion = load_mission(write(tmp_path, moving)).route[0].motion
+    assert motion is not None and motion.moving
+    assert motion.state(5.0).position.tolist() == [110.0, 0.0]
+    track = {**BASE, "target": {"track": [{"t": 0, "position": [100, 0]},
+                                          {"t": 10, "position": [100, 30]}],
+                                "approach_angle": "0deg", "reach_radius": 5}}  # fmt: skip
+    m = load_mission(write(tmp_path, track))
+    assert m.control_params.target == (100.0, 0.0)  # where the track starts
+    assert m.route[0].motion is not None
+    assert m.route[0].motion.state(5.0).velocity.tolist() == [0.0, 3.0]
+    follow = {**BASE, "target": {"follow": {"link": "udpin://127.0.0.1:15600", "system_id": 42},
+                                 "approach_angle": "0deg", "reach_radius": 5}}  # fmt: skip
+    assert load_mission(write(tmp_path, follow)).route[0].motion is None

@@ -78,8 +78,10 @@ def reference_law(
     vel: list[Vec],
     active: list[bool],
     leader: int,
+    target_velocity: Vec = (0.0, 0.0),
 ) -> list[Vec]:
-    """u for every robot (saturated), one robot at a time."""
+    """u for every robot (saturated), one robot at a time; the target is
+    ``params.target`` moving at ``target_velocity`` (the leader damps on v_l − v_t)."""
     n = len(pos)
     members = [i for i in range(n) if active[i]]
     nodes, lead = _nodes(pos[leader], len(members), params)
@@ -105,7 +107,8 @@ def reference_law(
             continue
         g, r = (0.0, 0.0), (0.0, 0.0)  # goal pull (node or target), repulsion
         if i == leader:
-            g = _leader_terms(pos[i], vel[i], params)
+            rel_v = (vel[i][0] - target_velocity[0], vel[i][1] - target_velocity[1])
+            g = _leader_terms(pos[i], rel_v, params)
         else:
             g = _node_pull(i, pos, vel[i], vl, nodes, inside_node, owner, lead, params)
             r = _repulsion(i, pos, vel, params)
@@ -131,7 +134,7 @@ def reference_law(
 
 
 def _leader_terms(p: Vec, v: Vec, params: ControlParams) -> Vec:
-    """Eq. 10–15 for the leader."""
+    """Eq. 10–15 for the leader; ``v`` its velocity relative to the target's."""
     rel = _sub(p, params.target)
     dist = _norm(rel)
     mag = -params.k_target * (dist / params.reach_radius if dist < params.reach_radius else 1.0)

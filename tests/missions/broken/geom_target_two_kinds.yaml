@@ -1,0 +1,18 @@
+# expect: target: give one of position, track or follow, not position and track
+# a fixed position and a track at once
+name: broken
+vehicles:
+  list:
+  - id: 1
+    start: [0, 0]
+  - id: 2
+    start: [10, 0]
+  - id: 3
+    start: [20, 0]
+formation: {spacing: 10.0, angle: 90deg}
+safety_radius: 1.0
+target:
+  position: [100, 0]
+  track: [{t: 0, position: [100, 0]}]
+  approach_angle: 0deg
+  reach_radius: 5.0
