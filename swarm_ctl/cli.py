@@ -87,6 +87,15 @@ def simulate(mission: str, out: str | None, no_progress: bool) -> None:
     from swarm_ctl.sim import run_simulation
 
     loaded = _load_or_exit(mission)
+    followed = [k for k, leg in enumerate(loaded.route) if leg.follow is not None]
+    if followed:
+        where = "target" if loaded.legs is None else f"legs[{followed[0]}]"
+        click.echo(
+            f"{mission}: {where}.follow: simulate has no live target to follow (give it a "
+            "track or a velocity to simulate; swarm-ctl fly follows it)",
+            err=True,
+        )
+        sys.exit(EXIT_BAD_INPUT)
     _announce_compile()
     out_dir = Path(out) if out else Path("runs") / "simulate" / loaded.name
     metrics = run_simulation(loaded, out_dir, progress=not no_progress)

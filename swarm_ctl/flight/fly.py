@@ -155,7 +155,7 @@ def _swarm(
     """The mission's swarm on ``links``, its clock starting at the rate expected (it moves
     to the one measured), every packet tapped into the log; the same for fly and check."""
     clock = VehicleClock(expected.rate if expected is not None else 1.0)
-    return Swarm(
+    swarm = Swarm(
         mission.vehicle_ids(),
         mission.system_ids(),
         links,
@@ -166,6 +166,10 @@ def _swarm(
         key=opts.signing_key,
         max_speed=mission.limits.max_speed,
     )
+    for leg in mission.route:  # targets followed on a link: listened to, never flown
+        if leg.follow is not None:
+            swarm.follow(parse_link(leg.follow.link), leg.follow.system_id)
+    return swarm
 
 
 def _px4(mission: Mission, opts: FlyOptions) -> Px4Sitl | None:

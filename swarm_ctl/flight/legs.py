@@ -209,6 +209,12 @@ class Route:
         self.records.append(LegRecord(self.index, t))
         return "next"
 
+    def pause(self, dt: float) -> None:
+        """``dt`` seconds in which the leg did not fly (its followed target was lost):
+        a hold under way lasts that much longer."""
+        if self.state == "hold":
+            self._hold_until += dt
+
     def start(self, t: float) -> None:
         """The first leg begins at ``t`` (the formation phase's first tick)."""
         self.t0 = t

@@ -17,6 +17,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from swarm_ctl.clock import Ticker
+from swarm_ctl.control.target import TargetState
 from swarm_ctl.flight import actions, bringup, check, outcome, timebase
 from swarm_ctl.flight.journal import FlightLogLike, FlightResult, Journal, Phase
 from swarm_ctl.flight.legs import Route, plans
@@ -25,7 +26,9 @@ from swarm_ctl.flight.predict import stop_point
 from swarm_ctl.flight.signals import Stopped, unless_stopped
 from swarm_ctl.flight.tick import FormationTick, TickResult, altitude_rate, climbed, position_hold
 from swarm_ctl.mavlink.fleet import BoolArray, FloatArray
+from swarm_ctl.mavlink.links import parse_link
 from swarm_ctl.mavlink.swarm import Swarm
+from swarm_ctl.mavlink.target_source import FollowedTarget
 from swarm_ctl.mission import Mission
 from swarm_ctl.safety import envelope, supervisor
 from swarm_ctl.view.snapshot import SwarmSnapshot, vehicle_views
@@ -81,6 +84,13 @@ class Flight:
         self.dt = 1.0 / self.settings.control_rate
         self.envelope = envelope.Envelope.from_mission(mission)
         self.route = Route(plans(mission), self.settings.formation_timeout)
+        #: leg → the followed target's source (legs with ``follow``)
+        self.sources: dict[int, FollowedTarget] = {
+            k: swarm.follow(parse_link(leg.follow.link), leg.follow.system_id)
+            for k, leg in enumerate(mission.route)
+            if leg.follow is not None
+        }
+        self.target_lost = False  # the followed target's source is silent: holding
         self.tick = FormationTick(
             self.params, self.envelope, self.dt, lead=self.settings.response_time
         )
@@ -270,6 +280,30 @@ class Flight:
         self.clock.set_speed(base.speed)
         self.journal.event("clock_rate", **base.fields(), previous=previous, reason="bring-up")
         self.journal.message = f"the vehicles' clock runs at {timebase.rate_text(base.speed)}"
+        await self._await_first_target()
+
+    async def _await_first_target(self) -> None:
+        """A first leg that follows a target needs its position before anything arms:
+        up to ``connect_timeout`` for the first report, else the mission stops here."""
+        source = self.sources.get(0)
+        if source is None:
+            return
+        follow = self.mission.route[0].follow
+        assert follow is not None
+        timeout = self.settings.connect_timeout
+        try:
+            await unless_stopped(asyncio.wait_for(source.first.wait(), timeout), self.stop)
+        except Stopped as exc:
+            raise Abort(str(exc)) from None
+        except TimeoutError:
+            message = (
+                f"target: no position from system {follow.system_id} on {follow.link} "
+                f"within connect_timeout {timeout:g} s (GLOBAL_POSITION_INT or "
+                "LOCAL_POSITION_NED)"
+            )
+            self.journal.event("refusal", message=message)
+            raise PreflightError(message) from None
+        self.journal.event("target_found", system_id=follow.system_id, link=follow.link)
 
     async def _follow_clock(self) -> None:
         """Keep the clock on the vehicles' rate in flight (see :class:`timebase.Follower`)."""
@@ -367,15 +401,49 @@ class Flight:
                     self._set_phase(Phase.FORMATION, leg=0)
                     self.v_cmd = np.where(self.active[:, None], self.fleet.vel, 0.0)
             if self.phase is not Phase.CLIMB:
-                self._formation_tick(t, pos, alt, self.dt)
-                if self._leg_step(t, pos):
-                    return
+                live = self._live_target(t, pos)
+                if self.target_lost:
+                    self._hold_tick(pos, alt)
+                    self.route.pause(self.dt)
+                else:
+                    self._formation_tick(t, pos, alt, self.dt, live)
+                    if self._leg_step(t, pos, live):
+                        return
             if t - self.t_start > self.settings.timeout:
                 raise Abort(f"flight timeout after {self.settings.timeout:g} s")
             self.result.late_ticks = ticker.late
             self.result.worst_tick_lag = ticker.worst_lag
 
-    def _leg_step(self, t: float, pos: FloatArray) -> bool:
+    def _live_target(self, t: float, pos: FloatArray) -> TargetState | None:
+        """The followed target now (legs with ``follow``); a source silent for
+        link_timeout is lost: an event, and the swarm holds its position until it is
+        heard again (an event too), then the formation goes on."""
+        source = self.sources.get(self.route.index)
+        if source is None:
+            return None
+        live = source.state(t, self.settings.link_timeout)
+        follow = self.mission.route[self.route.index].follow
+        assert follow is not None
+        where = {"system_id": follow.system_id, "link": follow.link, "leg": self.route.index}
+        if live is None and not self.target_lost:
+            self.target_lost = True
+            self.hold_xy = pos.copy()
+            self.journal.event("target_lost", **where, silent_for=round(t - source.heard, 2))
+            self.journal.message = f"target {follow.system_id} lost: holding position"
+        elif live is not None and self.target_lost:
+            self.target_lost = False
+            self.v_cmd = np.where(self.active[:, None], self.fleet.vel, 0.0)
+            self.journal.event("target_found", **where)
+            self.journal.message = f"target {follow.system_id} found again: formation"
+        return live
+
+    def _hold_tick(self, pos: FloatArray, alt: FloatArray) -> None:
+        """Position hold where the swarm was when its target was lost (as in the climb)."""
+        v, vz = position_hold(self.hold_xy, pos), self._altitude_rate(alt)
+        out = envelope.apply(self.envelope, pos, alt, v, vz, self.v_cmd, self.vz_cmd, self.dt)
+        self._send(out)
+
+    def _leg_step(self, t: float, pos: FloatArray, live: TargetState | None = None) -> bool:
         """The route's verdict on this tick (:class:`~swarm_ctl.flight.legs.Route`): the
         leader at the leg's target, the hold begun, the next leg begun; True when the
         last leg's hold is over."""
@@ -383,7 +451,7 @@ class Flight:
         law, route = self.last.law, self.route
         lead_pos = pos[law.leader] if law.leader >= 0 else None
         formed = self.tick.memory.formed  # the core's FormationReached (hysteresis inside)
-        change = route.update(t, law, lead_pos, formed)
+        change = route.update(t, law, lead_pos, formed, live)
         leg = route.index
         if change is not None:
             self.result.legs = route.summary()
@@ -401,7 +469,7 @@ class Flight:
             plan = route.leg
             active = self.active
             for ev in self.tick.begin_leg(
-                plan.params, t, pos, active, plan.keep_leader, route.target(t)
+                plan.params, t, pos, active, plan.keep_leader, self._next_target(t)
             ):
                 self.journal.core_event(ev)
             self.params = plan.params
@@ -438,7 +506,17 @@ class Flight:
     def _altitude_rate(self, alt: FloatArray) -> FloatArray:
         return altitude_rate(self.alt_sp, alt, self.settings.max_climb)
 
-    def _formation_tick(self, t: float, pos: FloatArray, alt: FloatArray, dt: float) -> None:
+    def _next_target(self, t: float) -> TargetState | None:
+        """The new leg's target where it is now (a followed one: its last report)."""
+        source = self.sources.get(self.route.index)
+        if source is None:
+            return self.route.target(t)
+        return source.state(t, math.inf) if source.first.is_set() else None
+
+    def _formation_tick(
+        self, t: float, pos: FloatArray, alt: FloatArray, dt: float,
+        live: TargetState | None = None,
+    ) -> None:  # fmt: skip
         vz = self._altitude_rate(alt)
         vel, delay = self.fleet.vel, self._delay(t)
         silent = ~self.fleet.link_ok(t, self.settings.link_timeout) & ~self.active
@@ -448,7 +526,7 @@ class Flight:
             vel[silent] = 0.0
         tick = self.tick.step(
             t, pos, alt, self.v_cmd, vz, self.vz_cmd, self.active, vel, delay=delay,
-            target=self.route.target(t),
+            target=self.route.target(t, live),
         )  # fmt: skip
         assert tick.envelope is not None  # the flight always has one
         self._send(tick.envelope)
@@ -539,6 +617,13 @@ class Flight:
             self.log.flush()
             await asyncio.sleep(1.0 / SNAPSHOT_RATE)
 
+    def _target_now(self) -> tuple[float, float]:
+        """Where the target is now, for the viewers (a followed one: its last report)."""
+        now = self.clock.now()
+        source = self.sources.get(self.route.index)
+        live = source.state(now, math.inf) if source is not None else None
+        return self.route.target_position(now, live)
+
     def _publish_snapshot(self) -> None:
         if self.viewers:
             snapshot = self.snapshot()
@@ -554,7 +639,7 @@ class Flight:
             link_timeout=self.settings.link_timeout,
             phase=str(self.phase),
             law=self.last.law if self.last is not None else None,
-            target=self.route.target_position(self.clock.now()),
+            target=self._target_now(),
             drops={d.index: d.reason for d in self.result.drops},
             message=self.journal.message,
             v_cmd=self.v_cmd,

@@ -133,6 +133,8 @@ class LinkEndpoint:
         self.reply: dict[int, Address] = {}  # row → where that vehicle is (udpin)
         self.destinations: list[Address] = []  # distinct reply addresses, first heard first
         self.strangers: dict[int, Stranger] = {}
+        #: system ids that are no vehicle but are listened to (a followed target)
+        self.listeners: dict[int, Callable[[Any], None]] = {}
         self.spoofs: dict[int, Spoof] = {}
         self.rejected: dict[int, Rejected] = {}
         self.sent = 0
@@ -161,7 +163,8 @@ class LinkEndpoint:
     async def open(self) -> None:
         """Open the transport (OSError if the address is unusable); once."""
         if self._transport is None:
-            self._transport = await open_transport(self.link, self._received, len(self.rows))
+            vehicles = max(1, len(self.rows))  # a listening-only link: one system's telemetry
+            self._transport = await open_transport(self.link, self._received, vehicles)
 
     def _received(self, data: bytes, addr: Address | None) -> None:
         if self._datagrams:
@@ -175,6 +178,11 @@ class LinkEndpoint:
         for msg in msgs:
             if msg.get_type() == "BAD_DATA":
                 self._bad_data(msg, source)
+                continue
+            listener = self.listeners.get(msg.get_srcSystem())
+            if listener is not None and msg.get_srcSystem() not in self.routes:
+                self._record(msg)
+                listener(msg)
                 continue
             row = self._only if self._only >= 0 else self.routes.get(msg.get_srcSystem())
             if row is None:

@@ -65,6 +65,7 @@ from swarm_ctl.mavlink.fleet import BoolArray, FleetState, FloatArray
 from swarm_ctl.mavlink.links import Link
 from swarm_ctl.mavlink.param_protocol import param_mailbox
 from swarm_ctl.mavlink.signing import SigningKey
+from swarm_ctl.mavlink.target_source import FollowedTarget
 from swarm_ctl.mavlink.transport import Address
 
 #: SET_POSITION_TARGET_LOCAL_NED type_mask: use vx, vy, vz only (ignore position,
@@ -185,6 +186,7 @@ class Swarm:
         self._accepted_reported = np.zeros(len(vehicle_ids), np.int64)
         self.params = param_mailbox()
         self.endpoints: list[_Endpoint] = []  # one per distinct link, in first-use order
+        self._tap = tap
         self.conns = self._connect(links, tap)  # one per vehicle row
         n = len(vehicle_ids)
         self.v_sp = np.zeros((n, 3))  # NED velocity setpoints
@@ -193,6 +195,25 @@ class Swarm:
         self._tasks: list[asyncio.Task[None]] = []
         self.setpoints_sent = 0
         self.passive = False
+        self.home = home
+        self.followed: dict[tuple[Link, int], FollowedTarget] = {}
+
+    def follow(self, link: Link, system_id: int) -> FollowedTarget:
+        """Listen to ``system_id`` on ``link`` as a target (before :meth:`open`): on a
+        vehicles' link its messages are taken out before they could count as a
+        stranger's; another link gets an endpoint of its own that flies nothing."""
+        key = (link, system_id)
+        if key in self.followed:
+            return self.followed[key]
+        endpoint = next((e for e in self.endpoints if e.link == link), None)
+        if endpoint is None:
+            endpoint = _Endpoint(link, self._on_message, self._tap, self.key, len(self.endpoints))
+            self.endpoints.append(endpoint)
+        if system_id in endpoint.routes:
+            raise ValueError(f"system id {system_id} on link {link} is a vehicle of the mission")
+        target = self.followed[key] = FollowedTarget(system_id, (self.home[0], self.home[1]))
+        endpoint.listeners[system_id] = lambda msg: target.apply(msg, self.clock.now())
+        return target
 
     def _connect(self, links: list[Link], tap: Tap | None) -> list[MavConnection]:
         """Each vehicle's handle on its link; vehicles with equal links share one
@@ -219,6 +240,8 @@ class Swarm:
 
     def _vehicles(self, endpoint: LinkEndpoint) -> str:
         ids = [str(self.vehicle_ids[row]) for row in endpoint.rows]
+        if not ids:
+            return "the followed target"
         return f"vehicle{'s' if len(ids) > 1 else ''} {', '.join(ids)}"
 
     # -- lifecycle ----------------------------------------------------------------------

@@ -52,7 +52,10 @@ def simulate_mission(
     lag: float | None = None,
     progress: ProgressCallback | None = None,
 ) -> SimResult:
-    """Simulate a mission with its own settings (``lag`` overrides the file's)."""
+    """Simulate a mission with its own settings (``lag`` overrides the file's).
+    ValueError for a mission that follows a live target: there is none here."""
+    if any(leg.follow is not None for leg in mission.route):
+        raise ValueError("simulate cannot follow a live target (target.follow)")
     sim = mission.simulation
     return simulate(
         mission.control_params,
