@@ -339,7 +339,7 @@ def _finish_log(
         traj = read_trajectory(path)
         dropped = {d.vehicle_id: d.t for d in result.drops}  # the trajectory's clock
         starts = [leg["t_start"] for leg in result.legs]
-        trace = legs.route_trace(legs.plans(mission), starts, traj.t)
+        trace = legs.route_trace(legs.plans(mission), starts, traj.t, result.followed)
         metrics.update(
             compute_metrics(
                 traj,

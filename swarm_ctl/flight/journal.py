@@ -64,6 +64,8 @@ class FlightResult:
     worst_tick_lag: float = 0.0  # vehicle s: the longest stall of the control loop
     final_formation_error: float = math.inf  # of the vehicles still in the formation
     t_end: float = 0.0
+    #: a followed target's positions, (t, x, y) at the trajectory's interval
+    followed: list[tuple[float, float, float]] = field(default_factory=list)
     #: each leg begun, as :meth:`swarm_ctl.flight.legs.LegRecord.fields`
     legs: list[dict[str, Any]] = field(default_factory=list)
     #: the pre-flight check's verdicts, once it has run

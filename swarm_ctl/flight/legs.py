@@ -225,21 +225,27 @@ class Route:
         return [r.fields() for r in self.records]
 
 
-def route_trace(legs: tuple[LegPlan, ...], starts: list[float], t: np.ndarray) -> RouteTrace | None:
+def route_trace(
+    legs: tuple[LegPlan, ...],
+    starts: list[float],
+    t: np.ndarray,
+    followed: list[tuple[float, float, float]] | None = None,
+) -> RouteTrace | None:
     """Each sample's leg and target from the times the legs began (a flight's log):
     None for one fixed target, which the metrics judge as the paper's figures are.
-    A live target's samples stand where its leg's parameters put it (its log is the
-    ``target`` events)."""
+    A followed target's samples come from ``followed`` ((t, x, y) as the flight saw
+    it, its ``target`` events), interpolated."""
     if len(legs) == 1 and not legs[0].moving:
         return None
     begun = np.asarray(starts or [0.0], dtype=np.float64)
     leg = np.clip(np.searchsorted(begun, t, side="right") - 1, 0, len(begun) - 1)
+    live = np.asarray(followed or [(0.0, math.nan, math.nan)], dtype=np.float64)
     target = np.empty((t.size, 2))
     for k, (when, row) in enumerate(zip(t, leg, strict=True)):
         plan = legs[int(row)]
         motion = plan.motion
         if motion is None:
-            target[k] = plan.params.target
+            target[k] = [np.interp(when, live[:, 0], live[:, c]) for c in (1, 2)]
         else:
             target[k] = motion.state(float(when - begun[row])).position
     return RouteTrace(leg.astype(np.int64), target, tuple(p.params for p in legs))

@@ -403,7 +403,7 @@ class Flight:
             if self.phase is not Phase.CLIMB:
                 live = self._live_target(t, pos)
                 if self.target_lost:
-                    self._hold_tick(pos, alt)
+                    self._hold_tick(t, pos, alt)
                     self.route.pause(self.dt)
                 else:
                     self._formation_tick(t, pos, alt, self.dt, live)
@@ -437,11 +437,15 @@ class Flight:
             self.journal.message = f"target {follow.system_id} found again: formation"
         return live
 
-    def _hold_tick(self, pos: FloatArray, alt: FloatArray) -> None:
-        """Position hold where the swarm was when its target was lost (as in the climb)."""
+    def _hold_tick(self, t: float, pos: FloatArray, alt: FloatArray) -> None:
+        """Position hold where the swarm was when its target was lost (as in the climb);
+        the trajectory goes on being logged."""
         v, vz = position_hold(self.hold_xy, pos), self._altitude_rate(alt)
         out = envelope.apply(self.envelope, pos, alt, v, vz, self.v_cmd, self.vz_cmd, self.dt)
         self._send(out)
+        if t - self._last_states >= self.mission.simulation.output_interval:
+            self._last_states = t
+            self._log_states(t, pos, self.last.law.leader if self.last is not None else -1)
 
     def _leg_step(self, t: float, pos: FloatArray, live: TargetState | None = None) -> bool:
         """The route's verdict on this tick (:class:`~swarm_ctl.flight.legs.Route`): the
@@ -539,6 +543,10 @@ class Flight:
         if t - self._last_states >= self.mission.simulation.output_interval:
             self._last_states = t
             self._log_states(t, pos, tick.law.leader)
+            if live is not None:  # a followed target: where it was, for the log's figures
+                x, y = (round(float(c), 3) for c in live.position)
+                self.result.followed.append((t, x, y))
+                self.journal.write("target", t, x=x, y=y, leg=self.route.index)
 
     def _delay(self, now: float) -> FloatArray:
         """How late each vehicle's state is by the time our setpoint reaches it: the age

@@ -197,6 +197,8 @@ class Swarm:
         self.passive = False
         self.home = home
         self.followed: dict[tuple[Link, int], FollowedTarget] = {}
+        #: links that carry no vehicle, only a followed target: listened to, sent nothing
+        self.listening: list[_Endpoint] = []
 
     def follow(self, link: Link, system_id: int) -> FollowedTarget:
         """Listen to ``system_id`` on ``link`` as a target (before :meth:`open`): on a
@@ -205,10 +207,11 @@ class Swarm:
         key = (link, system_id)
         if key in self.followed:
             return self.followed[key]
-        endpoint = next((e for e in self.endpoints if e.link == link), None)
+        known = self.endpoints + self.listening
+        endpoint = next((e for e in known if e.link == link), None)
         if endpoint is None:
-            endpoint = _Endpoint(link, self._on_message, self._tap, self.key, len(self.endpoints))
-            self.endpoints.append(endpoint)
+            endpoint = _Endpoint(link, self._on_message, self._tap, self.key, len(known))
+            self.listening.append(endpoint)
         if system_id in endpoint.routes:
             raise ValueError(f"system id {system_id} on link {link} is a vehicle of the mission")
         target = self.followed[key] = FollowedTarget(system_id, (self.home[0], self.home[1]))
@@ -268,7 +271,9 @@ class Swarm:
         for endpoint in self.endpoints:
             endpoint.passive, endpoint.heartbeat, endpoint.commands = passive, heartbeat, commands
             endpoint.reads = reads
-        for endpoint in self.endpoints:
+        for endpoint in self.listening:  # a followed target's own link hears only
+            endpoint.passive, endpoint.heartbeat = True, False
+        for endpoint in self.endpoints + self.listening:
             try:
                 await endpoint.open()
             except OSError as exc:
@@ -294,7 +299,7 @@ class Swarm:
         self._close_links()
 
     def _close_links(self) -> None:
-        for endpoint in self.endpoints:
+        for endpoint in self.endpoints + self.listening:
             endpoint.close()
 
     # -- receiving ----------------------------------------------------------------------

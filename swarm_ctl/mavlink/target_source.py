@@ -22,6 +22,8 @@ from swarm_ctl.mavlink.geo import MapProjection
 #: A LOCAL_POSITION_NED counts only when no GLOBAL_POSITION_INT came for this long [s]:
 #: a system sending both is followed on the global one, in the mission's projection.
 GLOBAL_PREFERRED_FOR = 2.0
+#: Between reports the target is moved on by its velocity, for at most this long [s].
+EXTRAPOLATE_MAX = 1.0
 
 
 class FollowedTarget:
@@ -59,9 +61,11 @@ class FollowedTarget:
         self.first.set()
 
     def state(self, now: float, timeout: float) -> TargetState | None:
-        """The target now, moved on by its velocity since it was heard; None when it was
-        not heard for ``timeout`` seconds (or never): the source is lost."""
+        """The target now, moved on by its velocity since it was heard (at most
+        :data:`EXTRAPOLATE_MAX`); None when it was not heard for ``timeout`` seconds (or
+        never): the source is lost."""
         age = now - self.heard
-        if not age <= timeout:
+        if not self.first.is_set() or not age <= timeout:
             return None
-        return TargetState(self.position + max(age, 0.0) * self.velocity, self.velocity.copy())
+        ahead = min(max(age, 0.0), EXTRAPOLATE_MAX)
+        return TargetState(self.position + ahead * self.velocity, self.velocity.copy())

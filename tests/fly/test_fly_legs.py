@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import asyncio
 import json
+import socket
+import time
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -14,11 +16,15 @@ from typing import Any
 
 import numpy as np
 import pytest
+import yaml
+from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.flight.outcome import Exit
+from swarm_ctl.mavlink.geo import MapProjection
 from swarm_ctl.mission import Mission, load_mission
 from swarm_ctl.record.trajectory import Trajectory, read_trajectory
-from tests.fly.conftest import ROOT, fly_file, lean
+from tests.fly.conftest import ROOT, Recorder, fly_file, lean
+from tests.ports import free_base_port
 
 SPEED = 6.0  # as test_fly_missions: one flight ~15-25 s of wall time on this machine
 
@@ -98,3 +104,87 @@ def test_moving_target_is_tracked_in_formation(flown: Any) -> None:
     # the leader stays with the target
     assert leg["max_formation_error_held"] < 0.25 * d, leg
     assert leg["max_leader_distance_held"] < run.mission.route[0].reach_radius, leg
+
+
+class Boat:
+    """A MAVLink system (id 42) that is no vehicle of the mission: it drives east at
+    ``speed`` m/s of the vehicles' time from ``start`` and reports GLOBAL_POSITION_INT at
+    10 Hz over real UDP to the controller's follow link; once the flight holds, it falls
+    silent for ``silence`` wall seconds (its link lost), then reports again."""
+
+    def __init__(self, port: int, home: tuple[float, float], start: tuple[float, float],
+                 speed: float, events: Recorder, silence: float) -> None:  # fmt: skip
+        self.port, self.start, self.speed = port, start, speed
+        self.projection = MapProjection(*home)
+        self.events, self.silence = events, silence
+        self.mav = mavlink2.MAVLink(None, srcSystem=42, srcComponent=1)
+        self.sent = 0
+
+    def _held(self) -> bool:
+        return any(k == "phase" and f["phase"] == "hold" for k, _, f in self.events.events)
+
+    async def run(self) -> None:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        t0, silent_until = time.monotonic(), None
+        try:
+            while True:
+                now = time.monotonic()
+                if silent_until is None and self._held():
+                    silent_until = now + self.silence
+                if silent_until is None or now >= silent_until:
+                    east = self.start[0] + self.speed * SPEED * (now - t0)
+                    lat, lon = self.projection.reproject(self.start[1], east)
+                    msg = mavlink2.MAVLink_global_position_int_message(
+                        int((now - t0) * 1000), int(lat * 1e7), int(lon * 1e7), 0, 0,
+                        0, int(self.speed * 100), 0, 0,
+                    )  # fmt: skip
+                    sock.sendto(msg.pack(self.mav), ("127.0.0.1", self.port))
+                    self.sent += 1
+                await asyncio.sleep(0.1)  # its own report rate, wall clock
+        finally:
+            sock.close()
+
+
+def test_a_followed_target_is_tracked_and_its_loss_holds_the_swarm(tmp_path: Path) -> None:
+    """``follow:`` a boat on its own link: the swarm forms on it and tracks it; when the
+    boat falls silent the log says target_lost and every vehicle holds its position
+    (the boat drives on unseen), then target_found and the formation goes on, and the
+    mission ends formed, without collision, exit 0."""
+    port = free_base_port(1)
+    src = ROOT / "missions" / "moving_target.yaml"
+    data = yaml.safe_load(src.read_text())
+    data["target"] = {
+        "follow": {"link": f"udpin://127.0.0.1:{port}", "system_id": 42},
+        "approach_angle": "0deg",
+        "reach_radius": 10.0,
+    }
+    data["flight"]["hold_time"] = 30.0
+    path = tmp_path / "follow.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    path = lean(path, tmp_path / "follow_lean.yaml")
+    mission = load_mission(path)
+    recorder = Recorder()
+    boat = Boat(port, (mission.home.lat, mission.home.lon), (100.0, 60.0), 2.0, recorder, 1.5)
+
+    async def both() -> Any:
+        task = asyncio.create_task(boat.run())
+        try:
+            return await fly_file(path, tmp_path / "log", speed=SPEED, viewers=[recorder])
+        finally:
+            task.cancel()
+
+    outcome = asyncio.run(both())
+    log = outcome.log_dir
+    events = [json.loads(line) for line in (log / "events.jsonl").read_text().splitlines()]
+    run = Flown(mission, outcome, read_trajectory(log / "trajectory.csv"), events)
+    _assert_kept_its_promise(run)
+    lost, found = run.of("target_lost"), run.of("target_found")
+    assert len(lost) == 1 and len(found) == 2, (lost, found)  # found: before arming, again
+    t_lost, t_found = lost[0]["t"], found[1]["t"]
+    assert t_found - t_lost > 2 * mission.flight.link_timeout
+    window = (run.traj.t >= t_lost + 1.0) & (run.traj.t <= t_found)
+    assert window.sum() >= 5
+    moved = np.hypot(*(run.traj.pos[window] - run.traj.pos[window][0]).transpose(2, 0, 1))
+    assert moved.max() < 2.0, moved.max()  # held while the boat drove on unseen
+    # and it followed the boat: at the end the leader is with it, far east of the start
+    assert run.traj.pos[-1, int(run.traj.leader[-1])][0] > 200.0
