@@ -72,3 +72,21 @@ def test_the_real_command_refuses_before_starting_anything(
     proc = subprocess.run(args, capture_output=True, text=True, timeout=60)
     assert_refused(path, proc.returncode, proc.stderr)
     assert not log.exists()
+
+
+def test_simulate_refuses_a_followed_target_in_one_line(tmp_path: Path) -> None:
+    """A live target has nothing to follow in the simulator: one line, exit 2."""
+    path = tmp_path / "follow.yaml"
+    text = (BROKEN / "geom_target_in_obstacle.yaml").read_text(encoding="utf-8")
+    text = text.replace(
+        "  position: [100, 50]\n", '  follow: {link: "udpin://127.0.0.1:15999", system_id: 42}\n'
+    )
+    text = text.replace("obstacles:\n- circle:\n    center: [100, 50]\n    radius: 10", "")
+    path.write_text(text, encoding="utf-8")
+    result = CliRunner().invoke(main, ["simulate", str(path), "--out", str(tmp_path / "o")])
+    assert isinstance(result.exception, SystemExit), result.exception
+    assert result.exit_code == Exit.BAD_INPUT
+    assert result.stderr.strip() == (
+        f"{path}: target.follow: simulate has no live target to follow (give it a track or a "
+        "velocity to simulate; swarm-ctl fly follows it)"
+    )
