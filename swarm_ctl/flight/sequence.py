@@ -1,4 +1,5 @@
-"""The flight sequence of ``swarm-ctl fly``: pre-flight → climb → formation → hold → land.
+"""The flight sequence of ``swarm-ctl fly``: pre-flight → climb → formation → hold → land,
+with formation → hold once per leg of the mission (:mod:`swarm_ctl.flight.legs`).
 
 One control task drives every airborne phase at the mission's control rate: each tick
 reads the telemetry once, runs the supervisor, then the formation tick (or a position

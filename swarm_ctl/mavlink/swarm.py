@@ -29,6 +29,12 @@ there that the mission does not put on the link is never folded in; it comes out
 :meth:`Swarm.stranger_reports` once when first heard and then at most once every
 :data:`STRANGER_REPORT_PERIOD` while it keeps talking, never per datagram.
 
+A followed target (:meth:`Swarm.follow`, a mission's ``target.follow``) is another
+system listened to on a link: on a vehicles' link its system id is taken out before it
+could count as a stranger; on a link of its own the endpoint is passive and sends
+nothing. Its reports go to a :class:`~swarm_ctl.mavlink.target_source.FollowedTarget`,
+never into the fleet.
+
 Who may speak for a vehicle (``docs/security.md``). A vehicle's messages come from one
 address, latched at its first (:class:`~swarm_ctl.mavlink.connection.Spoof`); with a
 signing key only correctly signed ones count
@@ -199,6 +205,7 @@ class Swarm:
         self.followed: dict[tuple[Link, int], FollowedTarget] = {}
         #: links that carry no vehicle, only a followed target: listened to, sent nothing
         self.listening: list[_Endpoint] = []
+        self._opened = False
 
     def follow(self, link: Link, system_id: int) -> FollowedTarget:
         """Listen to ``system_id`` on ``link`` as a target (before :meth:`open`): on a
@@ -210,6 +217,8 @@ class Swarm:
         known = self.endpoints + self.listening
         endpoint = next((e for e in known if e.link == link), None)
         if endpoint is None:
+            if self._opened:
+                raise RuntimeError(f"follow {link} before the swarm opens its links")
             endpoint = _Endpoint(link, self._on_message, self._tap, self.key, len(known))
             self.listening.append(endpoint)
         if system_id in endpoint.routes:
@@ -268,6 +277,7 @@ class Swarm:
         as the pre-flight check does, and nothing more.
         """
         self.passive = passive
+        self._opened = True
         for endpoint in self.endpoints:
             endpoint.passive, endpoint.heartbeat, endpoint.commands = passive, heartbeat, commands
             endpoint.reads = reads
