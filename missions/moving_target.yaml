@@ -20,8 +20,10 @@ formation:
 target:
   track:                          # waypoints (t seconds from the start of the formation)
     - {t: 0, position: [100, 60]}
-    - {t: 40, position: [220, 60]}   # 3 m/s east
-    - {t: 70, position: [220, 150]}  # 3 m/s north, then it stops there
+    - {t: 35, position: [205, 60]}      # 3 m/s east
+    - {t: 38.73, position: [215, 65]}   # a rounded corner, still 3 m/s
+    - {t: 42.46, position: [220, 75]}
+    - {t: 67.46, position: [220, 150]}  # 3 m/s north, then it stops there
   approach_angle: 0deg
   reach_radius: 10.0
 

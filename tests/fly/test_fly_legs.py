@@ -100,10 +100,10 @@ def test_moving_target_is_tracked_in_formation(flown: Any) -> None:
     _assert_kept_its_promise(run)
     (leg,) = run.outcome.metrics["legs"]
     d = run.mission.formation.spacing
-    # while the target drives on (and turns the corner), the row holds together and
-    # the leader stays with the target
-    assert leg["max_formation_error_held"] < 0.25 * d, leg
-    assert leg["max_leader_distance_held"] < run.mission.route[0].reach_radius, leg
+    # while the target drives on and turns its corner, the row holds together (0.6 m in
+    # simulate) and the leader stays with the target (0.8 m in simulate)
+    assert leg["max_formation_error_held"] < 0.15 * d, leg
+    assert leg["max_leader_distance_held"] < 0.25 * run.mission.route[0].reach_radius, leg
 
 
 class Boat:
