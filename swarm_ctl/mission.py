@@ -615,12 +615,21 @@ class Mission(_Model):
                     f"{self.safety_radius:g}"
                 )
             speed = leg.top_speed()
+            kind = "track" if leg.track is not None else "velocity"
             if speed >= self.limits.max_speed:
-                kind = "track" if leg.track is not None else "velocity"
                 return (
                     f"{where}.{kind}: the target moves at up to {speed:g} m/s, not below "
                     f"limits.max_speed {self.limits.max_speed:g}: the swarm could never "
                     "catch it"
+                )
+            # a leader closing slower than the trap rule's progress counts as trapped
+            closing = self.leader.trap_progress / self.leader.trap_window
+            if speed > self.limits.max_speed - closing:
+                return (
+                    f"{where}.{kind}: the target moves at up to {speed:g} m/s: the leader "
+                    f"(limits.max_speed {self.limits.max_speed:g}) would close on it slower "
+                    f"than the trap rule's {closing:.3g} m/s (leader.trap_progress / "
+                    "trap_window) and lose the lead as trapped"
                 )
         return ""
 
