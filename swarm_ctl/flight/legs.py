@@ -19,10 +19,13 @@ import numpy as np
 
 from swarm_ctl.control import ControlParams, StepResult
 from swarm_ctl.control.target import TargetMotion, TargetState
-from swarm_ctl.mission import Mission
+from swarm_ctl.mission import FlightSettings, Mission
 from swarm_ctl.record.metrics import RouteTrace
 
 Transition = Literal["reached", "hold", "next", "done"]
+
+#: A mission's default ``flight.formation_timeout``, for runs without a mission file.
+FORMATION_TIMEOUT: float = FlightSettings.model_fields["formation_timeout"].default
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ from swarm_ctl.control.jit import kernel
 from swarm_ctl.control.params import FloatArray
 from swarm_ctl.control.plane import ComplexArray, to_complex
 from swarm_ctl.control.target import Constant
-from swarm_ctl.flight.legs import LegPlan, Route
+from swarm_ctl.flight.legs import FORMATION_TIMEOUT, LegPlan, Route
 from swarm_ctl.flight.tick import FormationTick
 from swarm_ctl.safety.envelope import Envelope
 
@@ -113,7 +113,7 @@ def simulate(
     altitudes: FloatArray | None = None,
     progress: ProgressCallback | None = None,
     legs: Sequence[LegPlan] | None = None,
-    formation_timeout: float = 120.0,
+    formation_timeout: float = FORMATION_TIMEOUT,
 ) -> SimResult:
     """Fly N point masses from ``start`` (N,2) for ``duration`` seconds of simulated time.
 
