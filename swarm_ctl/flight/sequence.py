@@ -1,4 +1,5 @@
-"""The flight sequence of ``swarm-ctl fly``: pre-flight → climb → formation → hold → land.
+"""The flight sequence of ``swarm-ctl fly``: pre-flight → climb → formation → hold → land,
+with formation → hold once per leg of the mission (:mod:`swarm_ctl.flight.legs`).
 
 One control task drives every airborne phase at the mission's control rate: each tick
 reads the telemetry once, runs the supervisor, then the formation tick (or a position
@@ -17,14 +18,18 @@ from collections.abc import Sequence
 import numpy as np
 
 from swarm_ctl.clock import Ticker
+from swarm_ctl.control.target import TargetState
 from swarm_ctl.flight import actions, bringup, check, outcome, timebase
 from swarm_ctl.flight.journal import FlightLogLike, FlightResult, Journal, Phase
+from swarm_ctl.flight.legs import Route, plans
 from swarm_ctl.flight.operator import OPERATOR_ACTIONS
 from swarm_ctl.flight.predict import stop_point
 from swarm_ctl.flight.signals import Stopped, unless_stopped
 from swarm_ctl.flight.tick import FormationTick, TickResult, altitude_rate, climbed, position_hold
 from swarm_ctl.mavlink.fleet import BoolArray, FloatArray
+from swarm_ctl.mavlink.links import parse_link
 from swarm_ctl.mavlink.swarm import Swarm
+from swarm_ctl.mavlink.target_source import FollowedTarget
 from swarm_ctl.mission import Mission
 from swarm_ctl.safety import envelope, supervisor
 from swarm_ctl.view.snapshot import SwarmSnapshot, vehicle_views
@@ -79,6 +84,14 @@ class Flight:
         self.params = mission.control_params
         self.dt = 1.0 / self.settings.control_rate
         self.envelope = envelope.Envelope.from_mission(mission)
+        self.route = Route(plans(mission), self.settings.formation_timeout)
+        #: leg → the followed target's source (legs with ``follow``)
+        self.sources: dict[int, FollowedTarget] = {
+            k: swarm.follow(parse_link(leg.follow.link), leg.follow.system_id)
+            for k, leg in enumerate(mission.route)
+            if leg.follow is not None
+        }
+        self.target_lost = False  # the followed target's source is silent: holding
         self.tick = FormationTick(
             self.params, self.envelope, self.dt, lead=self.settings.response_time
         )
@@ -268,6 +281,30 @@ class Flight:
         self.clock.set_speed(base.speed)
         self.journal.event("clock_rate", **base.fields(), previous=previous, reason="bring-up")
         self.journal.message = f"the vehicles' clock runs at {timebase.rate_text(base.speed)}"
+        await self._await_first_target()
+
+    async def _await_first_target(self) -> None:
+        """A first leg that follows a target needs its position before anything arms:
+        up to ``connect_timeout`` for the first report, else the mission stops here."""
+        source = self.sources.get(0)
+        if source is None:
+            return
+        follow = self.mission.route[0].follow
+        assert follow is not None
+        timeout = self.settings.connect_timeout
+        try:
+            await unless_stopped(asyncio.wait_for(source.first.wait(), timeout), self.stop)
+        except Stopped as exc:
+            raise Abort(str(exc)) from None
+        except TimeoutError:
+            message = (
+                f"target: no position from system {follow.system_id} on {follow.link} "
+                f"within connect_timeout {timeout:g} s (GLOBAL_POSITION_INT or "
+                "LOCAL_POSITION_NED)"
+            )
+            self.journal.event("refusal", message=message)
+            raise PreflightError(message) from None
+        self.journal.event("target_found", system_id=follow.system_id, link=follow.link)
 
     async def _follow_clock(self) -> None:
         """Keep the clock on the vehicles' rate in flight (see :class:`timebase.Follower`)."""
@@ -359,12 +396,10 @@ class Flight:
     # -- airborne phases ------------------------------------------------------------------
 
     async def _airborne(self) -> None:
-        """Climb, then fly the formation to the target, then hold there."""
+        """Climb, then fly the formation to each leg's target and hold there."""
         self._set_phase(Phase.CLIMB)
         self.t_start = self.clock.now()
         ticker = Ticker(self.clock, self.dt)
-        arrived_at: float | None = None
-        hold_until = math.inf
         while True:
             t = await ticker.wait()
             self._check_stop()
@@ -374,20 +409,89 @@ class Flight:
                 if not climbed(self.alt_sp, alt, self.active):
                     self._climb_tick(pos, alt)
                 else:  # the formation's first tick is this one: no phase without a law
-                    self._set_phase(Phase.FORMATION)
+                    self.route.start(t)
+                    self.result.legs = self.route.summary()
+                    self._set_phase(Phase.FORMATION, leg=0)
                     self.v_cmd = np.where(self.active[:, None], self.fleet.vel, 0.0)
             if self.phase is not Phase.CLIMB:
-                self._formation_tick(t, pos, alt, self.dt)
-                if self.phase is Phase.FORMATION:
-                    arrived_at = self._check_arrival(t, pos, arrived_at)
-                    if self.phase is Phase.HOLD:
-                        hold_until = t + self.settings.hold_time
-                elif t >= hold_until:
-                    return
+                live = self._live_target(t, pos)
+                if self.target_lost:
+                    self._hold_tick(t, pos, alt)
+                    self.route.pause(self.dt)
+                else:
+                    self._formation_tick(t, pos, alt, self.dt, live)
+                    if self._leg_step(t, pos, live):
+                        return
             if t - self.t_start > self.settings.timeout:
                 raise Abort(f"flight timeout after {self.settings.timeout:g} s")
             self.result.late_ticks = ticker.late
             self.result.worst_tick_lag = ticker.worst_lag
+
+    def _live_target(self, t: float, pos: FloatArray) -> TargetState | None:
+        """The followed target now (legs with ``follow``); a source silent for
+        link_timeout is lost: an event, and the swarm holds its position until it is
+        heard again (an event too), then the formation goes on."""
+        source = self.sources.get(self.route.index)
+        if source is None:
+            return None
+        live = source.state(t, self.settings.link_timeout)
+        follow = self.mission.route[self.route.index].follow
+        assert follow is not None
+        where = {"system_id": follow.system_id, "link": follow.link, "leg": self.route.index}
+        if live is None and not self.target_lost:
+            self.target_lost = True
+            self.hold_xy = pos.copy()
+            self.journal.event("target_lost", **where, silent_for=round(t - source.heard, 2))
+            self.journal.message = f"target {follow.system_id} lost: holding position"
+        elif live is not None and self.target_lost:
+            self.target_lost = False
+            self.v_cmd = np.where(self.active[:, None], self.fleet.vel, 0.0)
+            self.journal.event("target_found", **where)
+            self.journal.message = f"target {follow.system_id} found again: formation"
+        return live
+
+    def _hold_tick(self, t: float, pos: FloatArray, alt: FloatArray) -> None:
+        """Position hold where the swarm was when its target was lost (as in the climb);
+        the trajectory goes on being logged."""
+        v, vz = position_hold(self.hold_xy, pos), self._altitude_rate(alt)
+        out = envelope.apply(self.envelope, pos, alt, v, vz, self.v_cmd, self.vz_cmd, self.dt)
+        self._send(out)
+        if t - self._last_states >= self.mission.simulation.output_interval:
+            self._last_states = t
+            self._log_states(t, pos, self.last.law.leader if self.last is not None else -1)
+
+    def _leg_step(self, t: float, pos: FloatArray, live: TargetState | None = None) -> bool:
+        """The route's verdict on this tick (:class:`~swarm_ctl.flight.legs.Route`): the
+        leader at the leg's target, the hold begun, the next leg begun; True when the
+        last leg's hold is over."""
+        assert self.last is not None
+        law, route = self.last.law, self.route
+        lead_pos = pos[law.leader] if law.leader >= 0 else None
+        formed = self.tick.memory.formed  # the core's FormationReached (hysteresis inside)
+        change = route.update(t, law, lead_pos, formed, live)
+        leg = route.index
+        if change is not None:
+            self.result.legs = route.summary()
+        if change == "reached":
+            self.result.arrived = True
+            self.journal.event("info", message="leader reached the target", leg=leg)
+        elif change == "hold":
+            self._set_phase(Phase.HOLD, formed=formed, leg=leg)
+        elif change in ("next", "done"):
+            done = route.records[-1 if change == "done" else -2]
+            self.journal.event("leg", **done.fields())
+            if change == "done":
+                return True
+            self.result.arrived = self.result.formed = False  # judged at the last leg
+            plan = route.leg
+            active = self.active
+            for ev in self.tick.begin_leg(
+                plan.params, t, pos, active, plan.keep_leader, self._next_target(t)
+            ):
+                self.journal.core_event(ev)
+            self.params = plan.params
+            self._set_phase(Phase.FORMATION, leg=leg)
+        return False
 
     def _supervise(self, t: float) -> None:
         drops = supervisor.check(
@@ -419,7 +523,17 @@ class Flight:
     def _altitude_rate(self, alt: FloatArray) -> FloatArray:
         return altitude_rate(self.alt_sp, alt, self.settings.max_climb)
 
-    def _formation_tick(self, t: float, pos: FloatArray, alt: FloatArray, dt: float) -> None:
+    def _next_target(self, t: float) -> TargetState | None:
+        """The new leg's target where it is now (a followed one: its last report)."""
+        source = self.sources.get(self.route.index)
+        if source is None:
+            return self.route.target(t)
+        return source.state(t, math.inf) if source.first.is_set() else None
+
+    def _formation_tick(
+        self, t: float, pos: FloatArray, alt: FloatArray, dt: float,
+        live: TargetState | None = None,
+    ) -> None:  # fmt: skip
         vz = self._altitude_rate(alt)
         vel, delay = self.fleet.vel, self._delay(t)
         silent = ~self.fleet.link_ok(t, self.settings.link_timeout) & ~self.active
@@ -428,8 +542,9 @@ class Flight:
             pos[silent] = stop_point(pos[silent], vel[silent], self.params.max_accel)
             vel[silent] = 0.0
         tick = self.tick.step(
-            t, pos, alt, self.v_cmd, vz, self.vz_cmd, self.active, vel, delay=delay
-        )
+            t, pos, alt, self.v_cmd, vz, self.vz_cmd, self.active, vel, delay=delay,
+            target=self.route.target(t, live),
+        )  # fmt: skip
         assert tick.envelope is not None  # the flight always has one
         self._send(tick.envelope)
         self.last = tick
@@ -441,6 +556,10 @@ class Flight:
         if t - self._last_states >= self.mission.simulation.output_interval:
             self._last_states = t
             self._log_states(t, pos, tick.law.leader)
+            if live is not None:  # a followed target: where it was, for the log's figures
+                x, y = (round(float(c), 3) for c in live.position)
+                self.result.followed.append((t, x, y))
+                self.journal.write("target", t, x=x, y=y, leg=self.route.index)
 
     def _delay(self, now: float) -> FloatArray:
         """How late each vehicle's state is by the time our setpoint reaches it: the age
@@ -473,22 +592,6 @@ class Flight:
             p, v = p.copy(), v.copy()
             p[stale] = v[stale] = np.nan
         self.log.states(t, vehicle_ids, p, v, leader_vehicle_id)
-
-    def _check_arrival(self, t: float, pos: FloatArray, arrived_at: float | None) -> float | None:
-        leader = self.last.law.leader if self.last is not None else -1
-        if leader < 0:
-            return arrived_at
-        d = float(np.hypot(*(pos[leader] - self.params.target)))
-        if d > self.params.reach_radius:
-            return arrived_at
-        if arrived_at is None:
-            arrived_at = t
-            self.result.arrived = True
-            self.journal.event("info", message="leader reached the target")
-        formed = self.tick.memory.formed  # the core's FormationReached (hysteresis inside)
-        if formed or t - arrived_at > self.settings.formation_timeout:
-            self._set_phase(Phase.HOLD, formed=formed)
-        return arrived_at
 
     # -- the end ------------------------------------------------------------------------
 
@@ -535,6 +638,13 @@ class Flight:
             self.log.flush()
             await asyncio.sleep(1.0 / SNAPSHOT_RATE)
 
+    def _target_now(self) -> tuple[float, float]:
+        """Where the target is now, for the viewers (a followed one: its last report)."""
+        now = self.clock.now()
+        source = self.sources.get(self.route.index)
+        live = source.state(now, math.inf) if source is not None else None
+        return self.route.target_position(now, live)
+
     def _publish_snapshot(self) -> None:
         if self.viewers:
             snapshot = self.snapshot()
@@ -550,7 +660,7 @@ class Flight:
             link_timeout=self.settings.link_timeout,
             phase=str(self.phase),
             law=self.last.law if self.last is not None else None,
-            target=self.params.target,
+            target=self._target_now(),
             drops={d.index: d.reason for d in self.result.drops},
             message=self.journal.message,
             v_cmd=self.v_cmd,

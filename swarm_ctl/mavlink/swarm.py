@@ -29,6 +29,12 @@ there that the mission does not put on the link is never folded in; it comes out
 :meth:`Swarm.stranger_reports` once when first heard and then at most once every
 :data:`STRANGER_REPORT_PERIOD` while it keeps talking, never per datagram.
 
+A followed target (:meth:`Swarm.follow`, a mission's ``target.follow``) is another
+system listened to on a link: on a vehicles' link its system id is taken out before it
+could count as a stranger; on a link of its own the endpoint is passive and sends
+nothing. Its reports go to a :class:`~swarm_ctl.mavlink.target_source.FollowedTarget`,
+never into the fleet.
+
 Who may speak for a vehicle (``docs/security.md``). A vehicle's messages come from one
 address, latched at its first (:class:`~swarm_ctl.mavlink.connection.Spoof`); with a
 signing key only correctly signed ones count
@@ -65,6 +71,7 @@ from swarm_ctl.mavlink.fleet import BoolArray, FleetState, FloatArray
 from swarm_ctl.mavlink.links import Link
 from swarm_ctl.mavlink.param_protocol import param_mailbox
 from swarm_ctl.mavlink.signing import SigningKey
+from swarm_ctl.mavlink.target_source import FollowedTarget
 from swarm_ctl.mavlink.transport import Address
 
 #: SET_POSITION_TARGET_LOCAL_NED type_mask: use vx, vy, vz only (ignore position,
@@ -185,6 +192,7 @@ class Swarm:
         self._accepted_reported = np.zeros(len(vehicle_ids), np.int64)
         self.params = param_mailbox()
         self.endpoints: list[_Endpoint] = []  # one per distinct link, in first-use order
+        self._tap = tap
         self.conns = self._connect(links, tap)  # one per vehicle row
         n = len(vehicle_ids)
         self.v_sp = np.zeros((n, 3))  # NED velocity setpoints
@@ -193,6 +201,31 @@ class Swarm:
         self._tasks: list[asyncio.Task[None]] = []
         self.setpoints_sent = 0
         self.passive = False
+        self.home = home
+        self.followed: dict[tuple[Link, int], FollowedTarget] = {}
+        #: links that carry no vehicle, only a followed target: listened to, sent nothing
+        self.listening: list[_Endpoint] = []
+        self._opened = False
+
+    def follow(self, link: Link, system_id: int) -> FollowedTarget:
+        """Listen to ``system_id`` on ``link`` as a target (before :meth:`open`): on a
+        vehicles' link its messages are taken out before they could count as a
+        stranger's; another link gets an endpoint of its own that flies nothing."""
+        key = (link, system_id)
+        if key in self.followed:
+            return self.followed[key]
+        known = self.endpoints + self.listening
+        endpoint = next((e for e in known if e.link == link), None)
+        if endpoint is None:
+            if self._opened:
+                raise RuntimeError(f"follow {link} before the swarm opens its links")
+            endpoint = _Endpoint(link, self._on_message, self._tap, self.key, len(known))
+            self.listening.append(endpoint)
+        if system_id in endpoint.routes:
+            raise ValueError(f"system id {system_id} on link {link} is a vehicle of the mission")
+        target = self.followed[key] = FollowedTarget(system_id, (self.home[0], self.home[1]))
+        endpoint.listeners[system_id] = lambda msg: target.apply(msg, self.clock.now())
+        return target
 
     def _connect(self, links: list[Link], tap: Tap | None) -> list[MavConnection]:
         """Each vehicle's handle on its link; vehicles with equal links share one
@@ -219,6 +252,8 @@ class Swarm:
 
     def _vehicles(self, endpoint: LinkEndpoint) -> str:
         ids = [str(self.vehicle_ids[row]) for row in endpoint.rows]
+        if not ids:
+            return "the followed target"
         return f"vehicle{'s' if len(ids) > 1 else ''} {', '.join(ids)}"
 
     # -- lifecycle ----------------------------------------------------------------------
@@ -242,10 +277,13 @@ class Swarm:
         as the pre-flight check does, and nothing more.
         """
         self.passive = passive
+        self._opened = True
         for endpoint in self.endpoints:
             endpoint.passive, endpoint.heartbeat, endpoint.commands = passive, heartbeat, commands
             endpoint.reads = reads
-        for endpoint in self.endpoints:
+        for endpoint in self.listening:  # a followed target's own link hears only
+            endpoint.passive, endpoint.heartbeat = True, False
+        for endpoint in self.endpoints + self.listening:
             try:
                 await endpoint.open()
             except OSError as exc:
@@ -271,7 +309,7 @@ class Swarm:
         self._close_links()
 
     def _close_links(self) -> None:
-        for endpoint in self.endpoints:
+        for endpoint in self.endpoints + self.listening:
             endpoint.close()
 
     # -- receiving ----------------------------------------------------------------------
