@@ -1,7 +1,8 @@
 """The default mission flown on real PX4 SITL (PX4's own SIH quadrotor), judged by PX4.
 
-PX4's ports are fixed, so each test flies one real flight (about a minute and a half in
-real time, half a minute for the short leg at twice real time) and they never overlap.
+PX4's ports are fixed, so each test flies one real flight (the default mission, and a
+vehicle killed on a shorter leg, both at PX4's twice real time: under a minute each)
+and they never overlap. Real time is the conformance suite's (tests/conformance).
 Positions, arming and landing are read from what PX4 itself sent (the flight's tlog),
 not from the controller's view of them.
 """
@@ -177,10 +178,16 @@ def assert_no_px4_left(log_dir: Path) -> None:
             os.kill(int(f.read_text()), 0)
 
 
+#: PX4_SIM_SPEED_FACTOR of the default-mission flight: PX4's own lockstep at twice real
+#: time halves the suite's longest flight; the controller flies in PX4's clock (measured
+#: at bring-up), so every assertion below holds at any factor
+SPEED = 2.0
+
+
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory: pytest.TempPathFactory) -> tuple[FlyOutcome, Path]:
     log = tmp_path_factory.mktemp("px4") / "log"
-    return fly_px4(log), log
+    return fly_px4(log, speed=SPEED), log
 
 
 def test_px4_forms_lands_and_disarms(flown: tuple[FlyOutcome, Path]) -> None:
@@ -199,11 +206,17 @@ def test_px4_forms_lands_and_disarms(flown: tuple[FlyOutcome, Path]) -> None:
 
 
 def test_px4_clock_is_measured_as_px4_keeps_it(flown: tuple[FlyOutcome, Path]) -> None:
-    """PX4 SITL "in real time" runs its clock a little slow (SIH's lockstep loop sleeps
-    its period after computing it): the controller measures and flies that rate."""
+    """PX4 SITL runs its clock a little slower than its speed factor asks (SIH's lockstep
+    loop sleeps its period after computing it): the controller measures that rate, flies
+    in it (20 ticks a second of PX4's time), and PX4 lands every vehicle."""
     _, log = flown
-    fields = assert_timed_as_px4_runs(log, load_mission(DEFAULT).system_ids())
-    assert fields["speed"] == pytest.approx(1.0, rel=0.05)
+    ids = load_mission(DEFAULT).system_ids()
+    fields = assert_timed_as_px4_runs(log, ids)
+    assert fields["speed"] == pytest.approx(SPEED, rel=0.1)
+    w0, w1 = phase_wall(log, "formation"), phase_wall(log, "hold")
+    for sid in ids:
+        rate = setpoints_per_vehicle_second(log / "flight.tlog", sid, w0, w1)
+        assert_ticks_in_vehicle_time(rate, 20.0)
 
 
 def test_px4_logs_are_kept(flown: tuple[FlyOutcome, Path]) -> None:
@@ -249,29 +262,3 @@ def test_px4_vehicle_killed_in_formation(tmp_path: Path) -> None:
     assert_down_by_px4(tracks, except_ids=(4,))
     others = {sid: t for sid, t in tracks.items() if sid != 4}
     assert min_separation(others) > mission.safety_radius
-
-
-def test_px4_at_twice_real_time_is_flown_in_its_own_time(tmp_path: Path) -> None:
-    """``--sitl px4 --sitl-speed 2``: two PX4 with PX4_SIM_SPEED_FACTOR=2 on a short leg.
-    The controller flies at the rate PX4's clocks show (SIH reaches a little under 2),
-    20 ticks a second of PX4's time, and PX4 lands both."""
-    short = {
-        "vehicles": {"count": 2},
-        "target": {"position": [80.0, 40.0]},
-        "flight": {"hold_time": 3.0},
-    }
-    outcome = fly_px4(tmp_path / "log", speed=2.0, mission=short)
-    log = tmp_path / "log"
-    r = outcome.result
-    assert r.ok, r.reason
-    assert_no_px4_left(log)
-    fields = assert_timed_as_px4_runs(log, [1, 2])
-    assert fields["speed"] == pytest.approx(2.0, rel=0.1)
-    w0, w1 = phase_wall(log, "formation"), phase_wall(log, "hold")
-    for sid in (1, 2):
-        rate = setpoints_per_vehicle_second(log / "flight.tlog", sid, w0, w1)
-        assert_ticks_in_vehicle_time(rate, 20.0)
-    mission = load_mission(log / "mission.yaml")
-    tracks = read_tlog(log / "flight.tlog", mission)
-    assert min_separation(tracks) > mission.safety_radius
-    assert_down_by_px4(tracks)
