@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from . import telemetry
+from .environment import EnvironmentSpec, Noise, Resets, Wind, parse_model
 from .faults import FaultPlan, parse_ack_drop, parse_at, parse_charge
 from .geo import parse_home
 from .links import API_BASE_PORT, GCS_PORT, PX4_GCS_BIND_BASE_PORT, PX4_LAST_OWN_PORT_INSTANCE
@@ -166,6 +167,33 @@ def _parser() -> argparse.ArgumentParser:
         help="from simulated time T vehicle ID carries out its commands (COMMAND only, a "
         "MAV_CMD name or number) but their COMMAND_ACKs are lost",
     )
+    env = parser.add_argument_group(
+        "environment",
+        "estimator noise, estimator resets and wind (all off by default, "
+        "seeded by --seed); KEY=VALUE,... with the keys named, the first may be a bare number",
+    )
+    env.add_argument(
+        "--noise",
+        type=_typed(lambda text: parse_model(Noise, text)),
+        default=None,
+        metavar="pos=M,vel=M/S,tau=S,vel_tau=S",
+        help=f"GNSS+EKF-like position/velocity error, Gauss-Markov (default {_keys(Noise())})",
+    )
+    env.add_argument(
+        "--ekf-resets",
+        type=_typed(lambda text: parse_model(Resets, text)),
+        default=None,
+        metavar="every=S,size=M",
+        help=f"estimator resets: position jumps at random times (default {_keys(Resets())})",
+    )
+    env.add_argument(
+        "--wind",
+        type=_typed(lambda text: parse_model(Wind, text)),
+        default=None,
+        metavar="speed=M/S,toward=DEG,gust=M/S,gust_tau=S,drag=1/S",
+        help="steady wind toward DEG (CCW from east) plus gusts, as drag on the mass "
+        f"(default {_keys(Wind())})",
+    )
     parser.add_argument(
         "--parent-watch",
         action="store_true",
@@ -193,6 +221,11 @@ def _parser() -> argparse.ArgumentParser:
         "--duration", type=float, default=None, help="stop after this many simulated seconds"
     )
     return parser
+
+
+def _keys(model: Noise | Resets | Wind) -> str:
+    """``pos=0.3,vel=0.1,...``: a model's values as the flag takes them."""
+    return ",".join(f"{key}={value:g}" for key, value in vars(model).items()).replace("%", "%%")
 
 
 def _pairs(items: list[str], what: str) -> list[tuple[str, float]]:
@@ -263,6 +296,7 @@ def config_from_args(args: argparse.Namespace) -> StubConfig:
         tick=args.tick,
         signing_key=key,
         signing_timestamp=stamp,
+        environment=EnvironmentSpec(args.noise, args.ekf_resets, args.wind),
     )
     try:
         faults.check(start.sysid for start in config.starts())

@@ -6,6 +6,11 @@ position controller makes a multicopter respond. The commanded velocity comes fr
 vehicle's Guidance: position targets through a P gain, velocity targets directly,
 acceleration-only targets as feed-forward. Positions are each vehicle's local NED frame
 (origin at its start point on the ground, so the ground is z = 0 and z < 0 is up).
+
+With an :class:`~sitl_stub.environment.Environment` the controller acts on the estimate
+(truth plus the estimator's error), as PX4's does, and what it reports is the estimate;
+the arrays ``pos``/``vel`` stay the truth (collisions, the report). Wind pushes the mass,
+and PX4's velocity integrator (MPC_XY_VEL_I_ACC) pushes back.
 """
 
 from __future__ import annotations
@@ -16,6 +21,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .environment import Environment
+
 NAN = float("nan")
 Vec3 = tuple[float, float, float]
 NAN3: Vec3 = (NAN, NAN, NAN)
@@ -25,6 +32,11 @@ YAW_GAIN = 2.0  # 1/s
 YAW_RATE_MAX = math.radians(60.0)
 GROUND_EPS = 0.02  # m above ground that still counts as ground contact
 LIFTOFF_VZ = -0.3  # m/s: a commanded climb faster than this lifts off
+#: PX4's horizontal velocity gains, MPC_XY_VEL_P_ACC = 1.8 and MPC_XY_VEL_I_ACC = 0.4
+#: (src/modules/mc_pos_control/multicopter_position_control_gain_params.yaml). The stub's
+#: proportional gain is 1/tau; its integral gain keeps PX4's ratio to it, so a steady
+#: wind is worked off on PX4's time scale (about 4 s).
+PX4_VEL_P, PX4_VEL_I = 1.8, 0.4
 
 
 class Guidance(NamedTuple):
@@ -89,9 +101,15 @@ class Snapshot:
 class Fleet:
     """State and guidance arrays of all vehicles; ``step`` advances them together."""
 
-    def __init__(self, n: int, tau: float = 0.25) -> None:
+    def __init__(self, n: int, tau: float = 0.25, env: Environment | None = None) -> None:
         self.n = n
         self.tau = tau
+        self.env = env
+        self.now = 0.0
+        #: the velocity loop's integral term (N,2) m/s², stepped only under wind: without
+        #: a disturbance PX4's stays near zero and the lag above is the whole response
+        self.vel_int = np.zeros((n, 2))
+        self.vel_i_gain = PX4_VEL_I * (1.0 / tau) / PX4_VEL_P
         self.pos = np.zeros((n, 3))
         self.vel = np.zeros((n, 3))
         self.acc = np.zeros((n, 3))
@@ -128,15 +146,22 @@ class Fleet:
         """Vehicles touching the ground."""
         return self.pos[:, 2] >= -GROUND_EPS
 
-    def _commanded_velocity(self) -> np.ndarray:
-        """Velocity each controller asks for, before limits."""
+    def estimate(self) -> tuple[np.ndarray, np.ndarray]:
+        """Position and velocity as the vehicle's estimator has them (the truth without
+        an environment)."""
+        if self.env is None:
+            return self.pos, self.vel
+        return self.pos + self.env.pos_err, self.vel + self.env.vel_err
+
+    def _commanded_velocity(self, pos: np.ndarray, vel: np.ndarray) -> np.ndarray:
+        """Velocity each controller asks for, before limits, from the estimate."""
         has_pos = ~np.isnan(self.g_pos)
         has_vel = ~np.isnan(self.g_vel)
         has_acc = ~np.isnan(self.g_acc)
-        v = np.where(has_pos, POS_GAIN * (np.nan_to_num(self.g_pos) - self.pos), 0.0)
+        v = np.where(has_pos, POS_GAIN * (np.nan_to_num(self.g_pos) - pos), 0.0)
         v = v + np.where(has_vel, np.nan_to_num(self.g_vel), 0.0)
         acc_only = has_acc & ~has_pos & ~has_vel
-        v = np.where(acc_only, self.vel + np.nan_to_num(self.g_acc) * self.tau, v)
+        v = np.where(acc_only, vel + np.nan_to_num(self.g_acc) * self.tau, v)
         # Speed limits of the controller.
         h = np.hypot(v[:, 0], v[:, 1])
         scale = np.where(h > self.max_xy, self.max_xy / np.maximum(h, 1e-9), 1.0)
@@ -145,9 +170,9 @@ class Fleet:
         v[:, 2] = np.clip(v[:, 2], -self.max_up, self.max_down)
         return v
 
-    def _acceleration(self, v_cmd: np.ndarray) -> np.ndarray:
+    def _acceleration(self, v_cmd: np.ndarray, vel: np.ndarray) -> np.ndarray:
         """First-order lag toward v_cmd plus feed-forward, under acceleration limits."""
-        a = (v_cmd - self.vel) / self.tau
+        a = (v_cmd - vel) / self.tau
         ff = ~np.isnan(self.g_acc) & (~np.isnan(self.g_vel) | ~np.isnan(self.g_pos))
         a = a + np.where(ff, np.nan_to_num(self.g_acc), 0.0)
         h = np.hypot(a[:, 0], a[:, 1])
@@ -156,6 +181,22 @@ class Fleet:
         a[:, 1] *= scale
         a[:, 2] = np.clip(a[:, 2], -self.acc_up, self.acc_down)
         return a
+
+    def _wind(
+        self, env: Environment, v_cmd: np.ndarray, vel: np.ndarray, grounded: np.ndarray, dt: float
+    ) -> np.ndarray:
+        """(N,2) drag of the wind on every airborne mass, plus the velocity loop's integral
+        term that works it off (clamped to the tilt the controller may use)."""
+        wind = env.spec.wind
+        assert wind is not None
+        airborne = (self.armed & ~grounded)[:, None]
+        self.vel_int += self.vel_i_gain * (v_cmd[:, :2] - vel[:, :2]) * dt
+        self.vel_int = np.where(airborne, self.vel_int, 0.0)
+        h = np.hypot(self.vel_int[:, 0], self.vel_int[:, 1])
+        scale = np.where(h > self.acc_hor, self.acc_hor / np.maximum(h, 1e-9), 1.0)
+        self.vel_int *= scale[:, None]
+        drag = wind.drag * (env.wind_velocity() - self.vel[:, :2])
+        return np.where(airborne, drag + self.vel_int, 0.0)
 
     def _yaw_step(self, dt: float) -> None:
         err = np.mod(np.nan_to_num(self.g_yaw) - self.yaw + np.pi, 2 * np.pi) - np.pi
@@ -170,9 +211,18 @@ class Fleet:
 
     def step(self, dt: float) -> None:
         """Advance every vehicle by dt seconds."""
-        v_cmd = self._commanded_velocity()
-        a = self._acceleration(v_cmd)
+        self.now += dt
+        env = self.env
+        if env is not None:
+            jump = env.step(self.now, dt)
+            if jump is not None:  # PX4's flight tasks move a position setpoint with it
+                self.g_pos[:, :2] += jump
+        pos, vel = self.estimate()
+        v_cmd = self._commanded_velocity(pos, vel)
+        a = self._acceleration(v_cmd, vel)
         grounded = self.on_ground()
+        if env is not None and env.spec.wind is not None:
+            a[:, :2] += self._wind(env, v_cmd, vel, grounded, dt)
         # Armed on the ground: no lift-off unless a climb is commanded (thrust too low).
         stay = grounded & (v_cmd[:, 2] > LIFTOFF_VZ)
         a[stay] = 0.0
@@ -191,10 +241,11 @@ class Fleet:
     def snapshot(self, now: float) -> Snapshot:
         """The fleet's state now, as plain Python lists."""
         roll, pitch = self.attitude()
+        pos, vel = self.estimate()
         return Snapshot(
             now,
-            self.pos.tolist(),
-            self.vel.tolist(),
+            pos.tolist(),
+            vel.tolist(),
             self.acc.tolist(),
             self.yaw.tolist(),
             self.yaw_rate.tolist(),

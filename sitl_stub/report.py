@@ -25,6 +25,11 @@ Schema (distances in metres, times in simulated seconds)::
                                           airborne (3-D; null: never two in the air)
     datagrams {in, out, messages_out, dropped_by_fault, acks_dropped_by_fault,
                handler_errors, rejected_unsigned_or_bad_signature, last_error}   both links together
+    environment                           null, or {noise, ekf_resets, wind}: the models'
+                                          settings (null: off) and resets[] {t,
+                                          sysid_index, delta_ned [dN, dE]}; position
+                                          and velocity above are the truth, telemetry
+                                          carries the estimate
     exit                                  why the stub stopped (the CLI's report only)
 """
 
@@ -51,6 +56,7 @@ def truth(stub: Stub) -> dict[str, Any]:
         "collisions": [contact.as_dict() for contact in stub.collisions.contacts],
         "closest_pair": stub.collisions.closest_dict(),
         "datagrams": datagrams(stub.links.traffic, stub.link_faults),
+        "environment": None if stub.environment is None else stub.environment.report(),
     }
 
 

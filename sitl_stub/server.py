@@ -32,6 +32,7 @@ from .actions import Action, Out, SendNow, SetInterval, SetSigning
 from .clock import COMMANDER_PERIOD, SimClock
 from .collisions import CollisionMonitor
 from .dynamics import Fleet, Snapshot
+from .environment import Environment, EnvironmentSpec
 from .faults import FaultPlan, FaultSchedule, LinkFaults
 from .geo import PX4_DEFAULT_HOME, GeoPoint, MissionFrame
 from .links import API_BASE_PORT, API_LINK, GCS_LINK, Address, Links, target_ports
@@ -78,6 +79,8 @@ class StubConfig:
     #: file), its signing clock at ``signing_timestamp`` (10 µs units since 2015)
     signing_key: bytes | None = None
     signing_timestamp: int = 0
+    #: estimator noise, estimator resets and wind (``environment``; all off by default)
+    environment: EnvironmentSpec = field(default_factory=EnvironmentSpec)
 
     def starts(self) -> tuple[StartSpec, ...]:
         """Start positions and system ids (mission file, else a 5 m grid)."""
@@ -124,7 +127,9 @@ class Stub:
         self.vehicles = [self._vehicle(sysid) for sysid in roster.sysids]
         for sysid, charge in config.faults.charges:
             self.vehicles[roster.index_of(sysid)].set_charge(charge)
-        self.fleet = Fleet(self.n)
+        spec = config.environment
+        self.environment = None if spec.quiet else Environment(spec, self.n, config.seed)
+        self.fleet = Fleet(self.n, env=self.environment)
         self.snapshot: Snapshot = self.fleet.snapshot(0.0)
         rng = np.random.default_rng(config.seed)
         rates = telemetry.PROFILES[config.rates] if isinstance(config.rates, str) else config.rates

@@ -433,13 +433,85 @@ class Security(_Model):
     signing_key_file: Annotated[str, Field(min_length=1)] | None = None
 
 
+Seconds = Annotated[float, Field(gt=0, le=3600.0)]
+
+
+class Noise(_Model):
+    """Each vehicle's estimator error, like a GNSS-aided EKF: first-order Gauss-Markov on
+    the horizontal position and velocity (1σ and correlation time each)."""
+
+    position: Annotated[float, Field(ge=0, le=50.0)] = 0.3  # m
+    velocity: Annotated[float, Field(ge=0, le=10.0)] = 0.1  # m/s
+    correlation_time: Seconds = 5.0
+    velocity_correlation_time: Seconds = 1.0
+
+
+class EkfResets(_Model):
+    """Estimator resets: the position estimate jumps ``size`` m in a random direction,
+    on average once per ``interval`` s per vehicle (a Poisson process)."""
+
+    interval: Seconds = 120.0
+    size: Annotated[float, Field(ge=0, le=100.0)] = 2.0  # m
+
+
+class Wind(_Model):
+    """Steady wind toward ``direction`` (mission-frame angle, 0deg = east) plus gusts (a
+    Gauss-Markov velocity per vehicle and axis), acting as linear drag on each vehicle."""
+
+    speed: Annotated[float, Field(ge=0, le=40.0)] = 0.0  # m/s
+    direction: Angle = 0.0
+    gust: Annotated[float, Field(ge=0, le=20.0)] = 1.0  # m/s, 1σ per axis
+    gust_time: Seconds = 2.0
+    drag: Annotated[float, Field(gt=0, le=10.0)] = 0.3  # 1/s: drag acceleration per m/s of air
+
+
 class Simulation(_Model):
-    """Fast-simulator settings."""
+    """Fast-simulator settings, and the world both simulators fly in.
+
+    ``noise``, ``ekf_resets`` and ``wind`` are off unless given; ``simulate`` applies
+    them, and ``fly`` passes them to the bundled stub; both draw from ``seed``. These
+    are the models' one set of defaults on this side (docs/simulation.md, "Noise and wind").
+    """
 
     duration: Duration = 300.0
     dt: Annotated[float, Field(ge=0.001, le=0.5)] = 0.02
     output_interval: Annotated[float, Field(gt=0, le=3600.0)] = 0.1
     lag: Annotated[float, Field(ge=0, le=10.0)] = 0.0
+    seed: Annotated[int, Field(ge=0, le=2**32 - 1)] = 0
+    noise: Noise | None = None
+    ekf_resets: EkfResets | None = None
+    wind: Wind | None = None
+
+    @model_validator(mode="after")
+    def _wind_needs_lag(self) -> Simulation:
+        if self.wind is not None and self.lag <= 0:
+            raise ValueError(
+                "wind: simulation.lag must be > 0 with wind (an ideal vehicle that flies "
+                "its setpoint exactly cannot be pushed; the stub's is 0.25 s)"
+            )
+        return self
+
+    def stub_args(self) -> list[str]:
+        """The bundled stub's flags for these models, every number given explicitly."""
+        args: list[str] = []
+        if self.noise is not None:
+            n = self.noise
+            args += [
+                "--noise",
+                f"pos={n.position!r},vel={n.velocity!r},tau={n.correlation_time!r},"
+                f"vel_tau={n.velocity_correlation_time!r}",
+            ]
+        if self.ekf_resets is not None:
+            r = self.ekf_resets
+            args += ["--ekf-resets", f"every={r.interval!r},size={r.size!r}"]
+        if self.wind is not None:
+            w = self.wind
+            args += [
+                "--wind",
+                f"speed={w.speed!r},toward={math.degrees(w.direction)!r},gust={w.gust!r},"
+                f"gust_tau={w.gust_time!r},drag={w.drag!r}",
+            ]
+        return args
 
 
 class Mission(_Model):

@@ -2,7 +2,8 @@
 ``fly --sitl stub``, links the stub can serve: :func:`wiring_for`).
 
 ``swarm-ctl fly`` writes the mission's resolved start positions to a small YAML file
-(the stub reads only ``home``, ``vehicles``, ``obstacles`` and ``safety_radius``),
+(the stub reads only ``home``, ``vehicles``, ``obstacles`` and ``safety_radius``) and
+passes the mission's ``simulation`` noise, estimator resets and wind as flags,
 starts ``python -m sitl_stub`` with it, waits for the stub's "up" line on stdout and
 stops it with SIGTERM at the end, so the stub writes its ground-truth report.
 
@@ -145,6 +146,9 @@ class EmbeddedStub:
             f"{max(0.0005, 0.01 / max(o.speed, 1.0)):.6f}",
             *(["--signing-key-file", str(o.signing_key_file)] if o.signing_key_file else []),
             "--parent-watch",
+            # the mission's noise, estimator resets and wind (before extra_args, which
+            # may override them: the stub takes the last of a flag)
+            *self.mission.simulation.stub_args(),
             *o.extra_args,
         ]
 

@@ -132,6 +132,7 @@ def _stub_options(mission: Mission, opts: FlyOptions) -> StubOptions:
     options = StubOptions(
         speed=opts.sitl_speed or 1.0,
         base_port=opts.base_port,
+        seed=mission.simulation.seed,  # the stub's noise and wind draw from it
         extra_args=opts.stub_args,
         signing_key_file=key_file,
     )

@@ -3,6 +3,9 @@
 Each vehicle is a double integrator driven through the flight controller's
 velocity-setpoint rule; it follows v_cmd ideally or with a first-order lag integrated
 exactly over each period (docs/control-law.md, "The velocity-setpoint rule").
+With a :class:`~swarm_ctl.sim.environment.SimEnvironment` the controller is told each
+vehicle's estimate (truth plus the estimator's error) and wind pushes the masses; the
+record keeps the truth (docs/simulation.md, "Noise and wind").
 """
 
 from __future__ import annotations
@@ -14,12 +17,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from swarm_ctl.control import ControlParams, Event
+from swarm_ctl.control import ControlParams, Event, StepResult
 from swarm_ctl.control.jit import kernel
 from swarm_ctl.control.params import FloatArray
 from swarm_ctl.control.plane import ComplexArray, to_complex
 from swarm_ctl.flight.tick import FormationTick
 from swarm_ctl.safety.envelope import Envelope
+from swarm_ctl.sim.environment import SimEnvironment
 
 ProgressCallback = Callable[[float, float], None]
 DAMPING_SOURCES = ("command", "measured")
@@ -32,7 +36,10 @@ class SimResult:
     t: (T,) times; pos, vel: (T,N,2) measured positions/velocities; v_cmd: (T,N,2)
     setpoints; leader: (T,) leader row (−1 none); active: (T,N); alpha: (T,) rad;
     formation_error: (T,) metres (inf while a node is free); events: everything the
-    core reported, at every step (not only at output samples).
+    core reported, at every step (not only at output samples). true_error: (T,) the
+    formation error of the true positions (each owner's offset from the leader against
+    its node's; inf while a node is free): equal to the shape the law sees without an
+    environment, the figure that matters under noise.
     """
 
     t: FloatArray
@@ -47,6 +54,7 @@ class SimResult:
     params: ControlParams
     dt: float
     final_nodes: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
+    true_error: FloatArray = field(default_factory=lambda: np.zeros(0))
 
 
 @dataclass
@@ -60,6 +68,7 @@ class _Recorder:
     active: list[NDArray[np.bool_]] = field(default_factory=list)
     alpha: list[float] = field(default_factory=list)
     error: list[float] = field(default_factory=list)
+    true_error: list[float] = field(default_factory=list)
 
     def add(
         self,
@@ -71,6 +80,7 @@ class _Recorder:
         active: NDArray[np.bool_],
         alpha: float,
         error: float,
+        true_error: float,
     ) -> None:
         self.t.append(t)
         self.pos.append(pos.copy())
@@ -80,6 +90,7 @@ class _Recorder:
         self.active.append(active.copy())
         self.alpha.append(alpha)
         self.error.append(error)
+        self.true_error.append(true_error)
 
 
 def simulate(
@@ -97,6 +108,7 @@ def simulate(
     envelope: Envelope | None = None,
     altitudes: FloatArray | None = None,
     progress: ProgressCallback | None = None,
+    environment: SimEnvironment | None = None,
 ) -> SimResult:
     """Fly N point masses from ``start`` (N,2) for ``duration`` seconds of simulated time.
 
@@ -109,6 +121,7 @@ def simulate(
     envelope: the safety envelope every setpoint passes, as in ``fly`` (None: the bare
     law), with each vehicle flying at ``altitudes`` (default: all at 0).
     progress: called as progress(t, duration) about a hundred times per run.
+    environment: estimator noise, resets and wind (None: exact states, still air).
     """
     if damping not in DAMPING_SOURCES:
         raise ValueError(f"damping must be one of {DAMPING_SOURCES}, not {damping!r}")
@@ -134,22 +147,33 @@ def simulate(
     events: list[Event] = []
     report_every = max(1, steps // 100)
     damp_source = None if damping == "command" else vel
+    env = environment
     for k in range(steps + 1):
         t = k * dt
         if dropping:
             active = t < drop_at
-        out = tick.step(t, pos, alt, v_cmd, no_climb, no_climb, active, vel, damp_source)
+        told_pos, told_vel = (pos, vel) if env is None else env.told(pos, vel)
+        damp = damp_source if damp_source is None or env is None else told_vel
+        out = tick.step(t, told_pos, alt, v_cmd, no_climb, no_climb, active, told_vel, damp)
         res = out.law
         if res.events:
             events.extend(res.events)
         if k % rec.every == 0 or k == steps:
-            rec.add(t, pos, vel, v_cmd, res.leader, active, res.alpha, res.formation_error)
+            true_err = res.formation_error if env is None else shape_error(res, pos)
+            rec.add(
+                t, pos, vel, v_cmd, res.leader, active, res.alpha, res.formation_error, true_err
+            )
         if k == steps:
             break
         v_cmd[:] = out.v
         if dropping:
             vc[~active] *= decay  # a dropped vehicle is told nothing and slows down
-        advance(z, v, vc, dt, lag, decay)
+        if env is None:
+            advance(z, v, vc, dt, lag, decay)
+        else:
+            pushed = env.command(v_cmd, vel, lag, dt)
+            advance(z, v, to_complex(pushed), dt, lag, decay)
+            env.step(t + dt, dt)
         if progress is not None and k % report_every == 0:
             progress(t, duration)
     if progress is not None:
@@ -167,7 +191,21 @@ def simulate(
         params=params,
         dt=dt,
         final_nodes=res.nodes,
+        true_error=np.asarray(rec.true_error),
     )
+
+
+def shape_error(res: StepResult, pos: FloatArray) -> float:
+    """The largest distance of a node's owner from where its node sits relative to the
+    leader, in true positions (inf while a node is free, as the law's error)."""
+    if not math.isfinite(res.formation_error) or res.leader < 0:
+        return res.formation_error
+    owners = np.flatnonzero(res.node_of >= 0)
+    if owners.size == 0:
+        return 0.0
+    offsets = res.nodes[res.node_of[owners]] - res.nodes[res.leader_node]
+    true = pos[owners] - pos[res.leader]
+    return float(np.max(np.hypot(*(true - offsets).T)))
 
 
 @kernel

@@ -24,6 +24,7 @@ from swarm_ctl.record.plots import plot_alpha, plot_trajectories
 from swarm_ctl.record.trajectory import Trajectory, TrajectoryWriter
 from swarm_ctl.safety.envelope import Envelope
 from swarm_ctl.sim.engine import ProgressCallback, SimResult, simulate
+from swarm_ctl.sim.environment import SimEnvironment
 
 
 def to_trajectory(result: SimResult, ids: list[int]) -> Trajectory:
@@ -43,11 +44,13 @@ def simulate_mission(
     lag: float | None = None,
     progress: ProgressCallback | None = None,
 ) -> SimResult:
-    """Simulate a mission with its own settings (``lag`` overrides the file's)."""
+    """Simulate a mission with its own settings (``lag`` overrides the file's), in its
+    ``simulation`` noise, estimator resets and wind."""
     sim = mission.simulation
+    start = mission.start_positions()
     return simulate(
         mission.control_params,
-        mission.start_positions(),
+        start,
         sim.duration,
         sim.dt,
         output_interval=sim.output_interval,
@@ -55,6 +58,7 @@ def simulate_mission(
         envelope=Envelope.from_mission(mission),
         altitudes=mission.altitudes(),
         progress=progress,
+        environment=SimEnvironment.from_settings(len(start), sim),
     )
 
 
