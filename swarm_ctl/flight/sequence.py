@@ -416,7 +416,16 @@ class Flight:
             pos[silent] = stop_point(pos[silent], vel[silent], self.params.max_accel)
             vel[silent] = 0.0
         tick = self.tick.step(
-            t, pos, alt, self.v_cmd, vz, self.vz_cmd, self.active, vel, delay=delay
+            t,
+            pos,
+            alt,
+            self.v_cmd,
+            vz,
+            self.vz_cmd,
+            self.active,
+            vel,
+            delay=delay,
+            sample_time=self.fleet.local_heard,  # a reset is judged between fresh samples
         )
         assert tick.envelope is not None  # the flight always has one
         self._send(tick.envelope)

@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 
 from swarm_ctl.control import Controller, ControllerMemory, ControlParams, StepResult
 from swarm_ctl.control import velocity_setpoint as integrate_setpoint
+from swarm_ctl.control.estimator import VehicleEstimate
 from swarm_ctl.flight.predict import Predictor
 from swarm_ctl.safety import envelope
 from swarm_ctl.safety.envelope import Envelope, EnvelopeResult
@@ -52,6 +53,9 @@ class FormationTick:
         self.predictor = Predictor(lead, dt)
         self.controller = Controller(params)
         self.memory: ControllerMemory = self.controller.initial_memory()
+        #: the law's view of every vehicle: reported states with estimator resets
+        #: re-anchored (swarm_ctl.control.estimator)
+        self.estimate = VehicleEstimate(params.max_accel)
 
     def step(
         self,
@@ -65,6 +69,7 @@ class FormationTick:
         vel: FloatArray | None = None,
         damping_velocity: FloatArray | None = None,
         delay: FloatArray | None = None,
+        sample_time: FloatArray | None = None,
     ) -> TickResult:
         """Setpoints for every vehicle at time ``t`` from measured ``pos``, ``vel``, ``alt``.
 
@@ -72,12 +77,14 @@ class FormationTick:
         ``v_prev`` (see docs/control-law.md) unless ``damping_velocity`` is given, the
         setpoint rule integrates from it, and the envelope limits the change from it.
         The law sees the predicted positions (``vel`` None: ``pos``; ``delay`` (N,): each
-        vehicle's sample age plus round trip, None: no delay); the envelope judges the
-        measured ``pos``.
+        vehicle's sample age plus round trip, None: no delay) of the controller's
+        estimate (``sample_time`` (N,): when each row was sampled, None: all now);
+        the envelope judges the measured ``pos``, never a filtered one.
         """
         damping = v_prev if damping_velocity is None else damping_velocity
         self.predictor.record(v_prev)
-        ahead = self.predictor.predict(pos, vel, delay)
+        seen, seen_vel = self.estimate.update(t, pos, v_prev if vel is None else vel, sample_time)
+        ahead = self.predictor.predict(seen, None if vel is None else seen_vel, delay)
         law, self.memory = self.controller.step(self.memory, ahead, damping, active, t)
         v = integrate_setpoint(v_prev, law.u, self.dt, self.params)
         if self.envelope is None:
