@@ -29,8 +29,11 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import NDArray
 
 from swarm_ctl.control.params import FloatArray
+
+BoolArray = NDArray[np.bool_]
 
 #: m a fresh sample may miss the prediction by before it counts as a reset: several σ of
 #: a GNSS-aided estimate's sample-to-sample change, well below a reset's metres
@@ -79,7 +82,7 @@ class VehicleEstimate:
         self.offset, self.resets, self.t = np.zeros((n, 2)), np.zeros(n), t
 
     def _take(
-        self, pos: FloatArray, vel: FloatArray, now: FloatArray, gap: FloatArray, fresh: FloatArray
+        self, pos: FloatArray, vel: FloatArray, now: FloatArray, gap: FloatArray, fresh: BoolArray
     ) -> None:
         """Fold the fresh rows in; a row that misses its prediction by more than it could
         have flown is a reset: its jump goes into the fading offset."""
