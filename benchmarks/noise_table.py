@@ -14,7 +14,8 @@ flown, of the positions the controller logged (telemetry: the vehicles' estimate
 the flight's 60 s ``hold`` phase.
 
 Usage: ``python benchmarks/noise_table.py [--stub] [--seed N]`` (simulate: about 20 s;
-``--stub`` flies each mission in each world at 6x, a few minutes).
+``--stub`` flies each mission in each world, at ``--speed`` (default 6x), a few minutes;
+on a loaded machine an accelerated flight can lose its links, which the table then says).
 """
 
 from __future__ import annotations
@@ -88,15 +89,19 @@ def simulated(mission: Mission, world: dict[str, Any], seed: int) -> dict[str, f
     }
 
 
-def flown(mission_path: Path, world: dict[str, Any], seed: int, tmp: Path) -> dict[str, float]:
-    """RMS and max of the logged formation error over a 60 s hold flown on the stub."""
+def flown(
+    mission_path: Path, world: dict[str, Any], seed: int, tmp: Path, speed: float
+) -> dict[str, float] | str:
+    """RMS and max of the logged formation error over a 60 s hold flown on the stub, or
+    why the flight failed."""
     from tests.fly.conftest import fly_file, lean, variant
 
     sim = {"lag": LAG, "seed": seed, **world}
     path = lean(mission_path, tmp / "lean.yaml", hold_time=HOLD)
     path = variant(path, tmp / "world.yaml", simulation=sim)
-    outcome = asyncio.run(fly_file(path, tmp / "log", speed=6.0))
-    assert outcome.result.ok, outcome.result.reason
+    outcome = asyncio.run(fly_file(path, tmp / "log", speed=speed))
+    if not outcome.result.ok:
+        return f"failed: {outcome.result.reason}"
     events = [json.loads(x) for x in (outcome.log_dir / "events.jsonl").read_text().splitlines()]
     phase = {e["phase"]: e["t"] for e in events if e["kind"] == "phase"}
     traj = read_trajectory(outcome.log_dir / "trajectory.csv")
@@ -109,6 +114,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--stub", action="store_true", help="also fly each on the stub")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--speed", type=float, default=6.0, help="the stub's speed (--stub)")
     args = parser.parse_args()
     head = "| mission | world | simulate: RMS, true (m) | max (m) | RMS, as told (m) |"
     rule = "|---|---|---|---|---|"
@@ -125,8 +131,8 @@ def main() -> None:
             row = f"| {name} | {label} | {s['rms']:.2f} | {s['max']:.2f} | {s['told_rms']:.2f} |"
             if args.stub:
                 with tempfile.TemporaryDirectory() as tmp:
-                    f = flown(path, world, args.seed, Path(tmp))
-                row += f" {f['rms']:.2f} | {f['max']:.2f} |"
+                    f = flown(path, world, args.seed, Path(tmp), args.speed)
+                row += f" {f} | |" if isinstance(f, str) else f" {f['rms']:.2f} | {f['max']:.2f} |"
             print(row, flush=True)
     print(f"\nseed {args.seed}; d = 10 m (line_formation) and 60 m (fig6); τ = {LAG} s")
 

@@ -190,7 +190,13 @@ class Fleet:
         wind = env.spec.wind
         assert wind is not None
         airborne = (self.armed & ~grounded)[:, None]
-        self.vel_int += self.vel_i_gain * (v_cmd[:, :2] - vel[:, :2]) * dt
+        # the velocity loop runs under position and velocity targets (acceleration-only
+        # setpoints bypass it in PX4, and so they do here)
+        looped = ~(
+            np.isnan(self.g_pos[:, :2]).all(axis=1) & np.isnan(self.g_vel[:, :2]).all(axis=1)
+        )
+        error = np.where(looped[:, None], v_cmd[:, :2] - vel[:, :2], 0.0)
+        self.vel_int += self.vel_i_gain * error * dt
         self.vel_int = np.where(airborne, self.vel_int, 0.0)
         h = np.hypot(self.vel_int[:, 0], self.vel_int[:, 1])
         scale = np.where(h > self.acc_hor, self.acc_hor / np.maximum(h, 1e-9), 1.0)

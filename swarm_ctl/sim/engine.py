@@ -55,6 +55,10 @@ class SimResult:
     dt: float
     final_nodes: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
     true_error: FloatArray = field(default_factory=lambda: np.zeros(0))
+    #: (time, row) of every estimator reset the environment made (each seen by a later
+    #: tick), and how many resets the controller's estimate detected per row
+    resets: tuple[tuple[float, int], ...] = ()
+    resets_detected: FloatArray = field(default_factory=lambda: np.zeros(0))
 
 
 @dataclass
@@ -192,6 +196,8 @@ def simulate(
         dt=dt,
         final_nodes=res.nodes,
         true_error=np.asarray(rec.true_error),
+        resets=() if env is None else tuple(env.reset_times),
+        resets_detected=tick.estimate.resets.copy(),
     )
 
 

@@ -75,6 +75,9 @@ def test_under_noise_resets_and_wind_the_line_holds_at_the_target() -> None:
     gaps = np.hypot(*(pos[:, :, None, :] - pos[:, None, :, :]).transpose(3, 0, 1, 2))
     gaps[:, np.arange(pos.shape[1]), np.arange(pos.shape[1])] = np.inf
     assert gaps.min() > floor
+    # every reset the stub-like environment made, the controller's estimate found
+    made = np.bincount([row for _, row in result.resets], minlength=5)
+    assert made.sum() >= 5 and result.resets_detected.tolist() == made.tolist()
 
 
 def test_simulate_draws_from_its_seed() -> None:
