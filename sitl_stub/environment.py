@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -183,14 +183,14 @@ class Environment:
         """(n,2) north/east wind at each vehicle, m/s."""
         return self.steady + self.gust
 
-    def report(self) -> dict[str, object]:
+    def report(self) -> dict[str, Any]:
         """The models and what they did, for the ground-truth report."""
         return {
             "noise": None if self.spec.noise is None else vars(self.spec.noise),
             "ekf_resets": None if self.spec.resets is None else vars(self.spec.resets),
             "wind": None if self.spec.wind is None else vars(self.spec.wind),
             "resets": [
-                {"t": round(t, 3), "sysid_index": i, "delta_ned": [round(dn, 3), round(de, 3)]}
+                {"t": round(t, 3), "index": i, "delta_ned": [round(dn, 3), round(de, 3)]}
                 for t, i, dn, de in self.resets
             ],
         }

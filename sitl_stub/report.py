@@ -27,7 +27,7 @@ Schema (distances in metres, times in simulated seconds)::
                handler_errors, rejected_unsigned_or_bad_signature, last_error}   both links together
     environment                           null, or {noise, ekf_resets, wind}: the models'
                                           settings (null: off) and resets[] {t,
-                                          sysid_index, delta_ned [dN, dE]}; position
+                                          index, sysid, delta_ned [dN, dE]}; position
                                           and velocity above are the truth, telemetry
                                           carries the estimate
     exit                                  why the stub stopped (the CLI's report only)
@@ -56,8 +56,18 @@ def truth(stub: Stub) -> dict[str, Any]:
         "collisions": [contact.as_dict() for contact in stub.collisions.contacts],
         "closest_pair": stub.collisions.closest_dict(),
         "datagrams": datagrams(stub.links.traffic, stub.link_faults),
-        "environment": None if stub.environment is None else stub.environment.report(),
+        "environment": environment(stub),
     }
+
+
+def environment(stub: Stub) -> dict[str, Any] | None:
+    """The environment's models and resets, each reset with its vehicle's system id."""
+    if stub.environment is None:
+        return None
+    data = stub.environment.report()
+    for reset in data["resets"]:
+        reset["sysid"] = stub.roster.sysids[reset["index"]]
+    return data
 
 
 def vehicles(stub: Stub) -> list[dict[str, Any]]:

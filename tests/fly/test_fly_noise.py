@@ -46,4 +46,5 @@ def test_line_formation_in_noise_resets_and_wind_keeps_its_promise(tmp_path: Pat
     env = report["environment"]
     assert env["wind"]["speed"] == 5.0 and env["noise"]["pos"] == 0.3
     assert env["resets"], "no estimator reset happened: the test would not test them"
+    assert {reset["sysid"] for reset in env["resets"]} <= {1, 2, 3, 4, 5}
     assert all(not v["armed"] for v in report["vehicles"])
