@@ -9,11 +9,13 @@ A vehicle reports its EKF's estimate, and that estimate is wrong in two ways
   the reported position and velocity through; the formation tolerates such noise by
   construction (active circles of d/2, a separation floor of several σ) and the line's
   heading near the target comes from the approach line, not from the leader's noisy
-  bearing (:func:`swarm_ctl.control.geometry`).
+  bearing (:func:`swarm_ctl.control.geometry.formation_heading`). The velocity enters
+  the law only through the look-ahead p + τ·v, where 0.1 m/s of noise is 2.5 cm.
 - suddenly: an estimator reset (PX4 counts them in ``vehicle_local_position``'s
   ``xy_reset_counter``; LOCAL_POSITION_NED carries no counter) moves the reported
   position by metres in one sample. Passed on, the law would see a vehicle teleport and
-  command a metres-per-second correction at once. A fresh sample further from where the
+  command a metres-per-second correction at once. A fresh sample (timed by the vehicle's
+  own clock, so a bunch of late datagrams is no jump) further from where the
   previous one and its velocity put the vehicle than it could have flown in between
   (:data:`RESET_GATE` plus half the acceleration limit times the gap squared) is a
   reset: the estimate re-anchors on the new position, and the jump is carried as an
@@ -59,7 +61,8 @@ class VehicleEstimate:
         self, t: float, pos: FloatArray, vel: FloatArray, stamp: FloatArray | None = None
     ) -> tuple[FloatArray, FloatArray]:
         """The estimate at ``t`` from the reported (N,2) ``pos``/``vel``; ``stamp`` (N,)
-        is when each row was sampled (None: every row is fresh at ``t``)."""
+        is when each row was sampled, on any clock of seconds per row (the vehicle's own
+        ``time_boot_ms`` in flight; NaN: never; None: every row is fresh at ``t``)."""
         n = pos.shape[0]
         now = np.full(n, t) if stamp is None else np.asarray(stamp, dtype=np.float64)
         if self.pos.shape[0] != n:
@@ -68,10 +71,10 @@ class VehicleEstimate:
         self.offset *= math.exp(-max(t - self.t, 0.0) / REANCHOR_TIME)
         self.offset[np.abs(self.offset) < OFFSET_GONE] = 0.0
         self.t = t
-        gap = now - self.stamp
-        fresh = (gap > 0) & np.isfinite(pos).all(axis=1)
+        had = np.isfinite(self.stamp) & np.isfinite(self.pos).all(axis=1)
+        fresh = np.isfinite(now) & np.isfinite(pos).all(axis=1) & (~had | (now != self.stamp))
         if fresh.any():
-            self._take(pos, vel, now, gap, fresh)
+            self._take(pos, vel, now, fresh, fresh & had & (now > self.stamp))
         if not self.offset.any():
             return pos, vel
         return pos + self.offset, vel
@@ -82,15 +85,16 @@ class VehicleEstimate:
         self.offset, self.resets, self.t = np.zeros((n, 2)), np.zeros(n), t
 
     def _take(
-        self, pos: FloatArray, vel: FloatArray, now: FloatArray, gap: FloatArray, fresh: BoolArray
+        self, pos: FloatArray, vel: FloatArray, now: FloatArray, fresh: BoolArray, check: BoolArray
     ) -> None:
-        """Fold the fresh rows in; a row that misses its prediction by more than it could
-        have flown is a reset: its jump goes into the fading offset."""
-        predicted = self.pos + self.vel * gap[:, None]
-        miss = np.nan_to_num(pos - predicted)
+        """Fold the fresh rows in; a ``check`` row (one with an earlier sample to predict
+        from; not the first, nor one whose clock went back, a reboot) that misses its
+        prediction by more than it could have flown is a reset: its jump goes into the
+        fading offset."""
+        gap = np.where(check, now - self.stamp, 0.0)
+        miss = np.nan_to_num(pos - (self.pos + self.vel * gap[:, None]))
         bound = RESET_GATE + 0.5 * self.max_accel * gap * gap
-        known = np.isfinite(self.pos).all(axis=1)
-        jump = fresh & known & (np.hypot(miss[:, 0], miss[:, 1]) > bound)
+        jump = check & (np.hypot(miss[:, 0], miss[:, 1]) > bound)
         if jump.any():
             self.offset[jump] -= miss[jump]
             self.resets += jump

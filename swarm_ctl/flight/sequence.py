@@ -425,7 +425,9 @@ class Flight:
             self.active,
             vel,
             delay=delay,
-            sample_time=self.fleet.local_heard,  # a reset is judged between fresh samples
+            # a reset is judged between fresh samples, on the vehicle's own clock (a
+            # bunch of late datagrams read at once is no jump)
+            sample_time=self.fleet.boot_s,
         )
         assert tick.envelope is not None  # the flight always has one
         self._send(tick.envelope)

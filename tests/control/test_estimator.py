@@ -99,3 +99,18 @@ def test_resets_are_found_among_many_vehicles_at_once() -> None:
         est.update(k * DT, pos[k] + offset, vel[k])
     assert sorted(np.flatnonzero(est.resets).tolist()) == sorted(hit.tolist())
     assert est.resets.max() == 1
+
+
+def test_a_first_sample_and_a_rebooted_clock_are_no_resets() -> None:
+    """A vehicle never heard (stamp NaN) whose first sample arrives far from anything,
+    and one whose clock starts again from zero (a reboot) somewhere else: both are
+    taken as they are, neither counts as a reset."""
+    est = VehicleEstimate(max_accel=4.0)
+    pos = np.array([[np.nan, np.nan], [0.0, 0.0]])
+    vel = np.zeros((2, 2))
+    est.update(0.0, pos, vel, stamp=np.array([np.nan, 100.0]))
+    later = np.array([[50.0, 50.0], [30.0, 0.0]])
+    seen, _ = est.update(0.05, later, vel, stamp=np.array([3.0, 0.5]))  # 100 s → 0.5 s
+    assert np.array_equal(seen, later) and not est.resets.any()
+    seen, _ = est.update(0.1, later + 0.01, vel, stamp=np.array([3.05, 0.55]))
+    assert np.array_equal(seen, later + 0.01) and not est.resets.any()
