@@ -101,6 +101,7 @@ class Flight:
         self._side_tasks: set[asyncio.Task[None]] = set()  # commands to dropped vehicles
         self._operator: str | None = None  # an operator's command, acted on next tick
         self._failure: str | None = None  # something outside failed (the simulator died)
+        self._resets_seen = np.zeros(0)  # estimator resets already journaled, per vehicle
 
     # -- the sequence ---------------------------------------------------------------------
 
@@ -449,9 +450,24 @@ class Flight:
         self.result.final_formation_error = tick.law.formation_error
         for ev in tick.law.events:
             self.journal.core_event(ev)
+        self._note_resets()
         if t - self._last_states >= self.mission.simulation.output_interval:
             self._last_states = t
             self._log_states(t, pos, tick.law.leader)
+
+    def _note_resets(self) -> None:
+        """An ``estimator_reset`` event for each position jump the controller's estimate
+        re-anchored this period (swarm_ctl/control/estimator.py)."""
+        found = self.tick.estimate.resets
+        seen = self._resets_seen
+        if found.shape != seen.shape:
+            seen = np.zeros_like(found)
+        for i in np.flatnonzero(found > seen).tolist():
+            jump = float(np.hypot(*self.tick.estimate.offset[i]))
+            self.journal.event(
+                "estimator_reset", vehicle=self.swarm.vehicle_ids[i], jump=round(jump, 2)
+            )
+        self._resets_seen = found.copy()
 
     def _delay(self, now: float) -> FloatArray:
         """How late each vehicle's state is by the time our setpoint reaches it: the age

@@ -48,3 +48,17 @@ def test_line_formation_in_noise_resets_and_wind_keeps_its_promise(tmp_path: Pat
     assert env["resets"], "no estimator reset happened: the test would not test them"
     assert {reset["sysid"] for reset in env["resets"]} <= {1, 2, 3, 4, 5}
     assert all(not v["armed"] for v in report["vehicles"])
+    # the controller's estimate found resets (it runs from the formation phase on) and
+    # re-anchored them: each a jump of about the stub's 2 m
+    found = [(e["t"], e["vehicle"]) for e in events if e["kind"] == "estimator_reset"]
+    assert all(1.0 < e["jump"] < 3.0 for e in events if e["kind"] == "estimator_reset")
+    start = next(e["t"] for e in events if e["kind"] == "phase" and e["phase"] == "formation")
+    made = [
+        (reset["t"], reset["sysid"])
+        for reset in env["resets"]
+        if start + 1.0 < reset["t"] < hold["t"]  # the stub's clock and ours: ~0.1 s apart
+    ]
+    assert made, "no reset while the formation flew: the estimate was not tested"
+    for t, sysid in made:  # system id = vehicle id in this mission
+        assert any(abs(t - when) < 1.0 and who == sysid for when, who in found), (t, sysid)
+    assert len(found) <= len(env["resets"])
