@@ -33,7 +33,8 @@ DAMPING_SOURCES = ("command", "measured")
 class SimResult:
     """A recorded run, sampled every output interval (plus the first and last step).
 
-    t: (T,) times; pos, vel: (T,N,2) measured positions/velocities; v_cmd: (T,N,2)
+    t: (T,) times; pos, vel: (T,N,2) the vehicles' positions/velocities (the truth: with
+    an environment the law is told them with the estimator's error); v_cmd: (T,N,2)
     setpoints; leader: (T,) leader row (−1 none); active: (T,N); alpha: (T,) rad;
     formation_error: (T,) metres (inf while a node is free); events: everything the
     core reported, at every step (not only at output samples). true_error: (T,) the
