@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 
 from swarm_ctl.control import Controller, ControllerMemory, ControlParams, Event, StepResult
 from swarm_ctl.control import velocity_setpoint as integrate_setpoint
+from swarm_ctl.control.estimator import VehicleEstimate
 from swarm_ctl.control.target import TargetState
 from swarm_ctl.flight.predict import Predictor
 from swarm_ctl.safety import envelope
@@ -53,6 +54,9 @@ class FormationTick:
         self.predictor = Predictor(lead, dt)
         self.controller = Controller(params)
         self.memory: ControllerMemory = self.controller.initial_memory()
+        #: the law's view of every vehicle: reported states with estimator resets
+        #: re-anchored (swarm_ctl.control.estimator)
+        self.estimate = VehicleEstimate(params.max_accel)
 
     def step(
         self,
@@ -67,6 +71,7 @@ class FormationTick:
         damping_velocity: FloatArray | None = None,
         delay: FloatArray | None = None,
         target: TargetState | None = None,
+        sample_time: FloatArray | None = None,
     ) -> TickResult:
         """Setpoints for every vehicle at time ``t`` from measured ``pos``, ``vel``, ``alt``.
 
@@ -74,13 +79,16 @@ class FormationTick:
         ``v_prev`` (see docs/control-law.md) unless ``damping_velocity`` is given, the
         setpoint rule integrates from it, and the envelope limits the change from it.
         The law sees the predicted positions (``vel`` None: ``pos``; ``delay`` (N,): each
-        vehicle's sample age plus round trip, None: no delay); the envelope judges the
-        measured ``pos``. ``target``: the target now (None: the fixed ``params.target``);
-        the law sees it where it will be as far ahead as the vehicles, p_t + τ·v_t.
+        vehicle's sample age plus round trip, None: no delay) of the controller's
+        estimate (``sample_time`` (N,): when each row was sampled, None: all now);
+        the envelope judges the measured ``pos``, never a filtered one. ``target``: the
+        target now (None: the fixed ``params.target``); the law sees it where it will be
+        as far ahead as the vehicles, p_t + τ·v_t.
         """
         damping = v_prev if damping_velocity is None else damping_velocity
         self.predictor.record(v_prev)
-        ahead = self.predictor.predict(pos, vel, delay)
+        seen, seen_vel = self.estimate.update(t, pos, v_prev if vel is None else vel, sample_time)
+        ahead = self.predictor.predict(seen, None if vel is None else seen_vel, delay)
         if target is not None and self.predictor.tau:
             target = TargetState(target.position + self.predictor.tau * target.velocity,
                                  target.velocity)  # fmt: skip

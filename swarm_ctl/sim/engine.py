@@ -3,6 +3,9 @@
 Each vehicle is a double integrator driven through the flight controller's
 velocity-setpoint rule; it follows v_cmd ideally or with a first-order lag integrated
 exactly over each period (docs/control-law.md, "The velocity-setpoint rule").
+With a :class:`~swarm_ctl.sim.environment.SimEnvironment` the controller is told each
+vehicle's estimate (truth plus the estimator's error) and wind pushes the masses; the
+record keeps the truth (docs/simulation.md, "Noise and wind").
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from swarm_ctl.control import ControlParams, Event
+from swarm_ctl.control import ControlParams, Event, StepResult
 from swarm_ctl.control.jit import kernel
 from swarm_ctl.control.params import FloatArray
 from swarm_ctl.control.plane import ComplexArray, to_complex
@@ -23,6 +26,7 @@ from swarm_ctl.control.target import Constant
 from swarm_ctl.flight.legs import FORMATION_TIMEOUT, LegPlan, Route
 from swarm_ctl.flight.tick import FormationTick
 from swarm_ctl.safety.envelope import Envelope
+from swarm_ctl.sim.environment import SimEnvironment
 
 ProgressCallback = Callable[[float, float], None]
 DAMPING_SOURCES = ("command", "measured")
@@ -32,12 +36,17 @@ DAMPING_SOURCES = ("command", "measured")
 class SimResult:
     """A recorded run, sampled every output interval (plus the first and last step).
 
-    t: (T,) times; pos, vel: (T,N,2) measured positions/velocities; v_cmd: (T,N,2)
+    t: (T,) times; pos, vel: (T,N,2) the vehicles' positions/velocities (the truth: with
+    an environment the law is told them with the estimator's error); v_cmd: (T,N,2)
     setpoints; leader: (T,) leader row (−1 none); active: (T,N); alpha: (T,) rad;
     formation_error: (T,) metres (inf while a node is free); events: everything the
     core reported, at every step (not only at output samples); target: (T,2) where the
     target was; leg: (T,) the leg flown; legs: each leg's record
-    (:meth:`~swarm_ctl.flight.legs.LegRecord.fields`); leg_params: each leg's parameters.
+    (:meth:`~swarm_ctl.flight.legs.LegRecord.fields`); leg_params: each leg's parameters;
+    true_error: (T,) the
+    formation error of the true positions (each owner's offset from the leader against
+    its node's; inf while a node is free): equal to the shape the law sees without an
+    environment, the figure that matters under noise.
     """
 
     t: FloatArray
@@ -56,6 +65,11 @@ class SimResult:
     leg: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     legs: tuple[dict[str, Any], ...] = ()
     leg_params: tuple[ControlParams, ...] = ()
+    true_error: FloatArray = field(default_factory=lambda: np.zeros(0))
+    #: (time, row) of every estimator reset the environment made (each seen by a later
+    #: tick), and how many resets the controller's estimate detected per row
+    resets: tuple[tuple[float, int], ...] = ()
+    resets_detected: FloatArray = field(default_factory=lambda: np.zeros(0))
 
 
 @dataclass
@@ -71,6 +85,7 @@ class _Recorder:
     error: list[float] = field(default_factory=list)
     target: list[tuple[float, float]] = field(default_factory=list)
     leg: list[int] = field(default_factory=list)
+    true_error: list[float] = field(default_factory=list)
 
     def add(
         self,
@@ -84,6 +99,7 @@ class _Recorder:
         error: float,
         target: tuple[float, float],
         leg: int,
+        true_error: float,
     ) -> None:
         self.target.append(target)
         self.leg.append(leg)
@@ -95,6 +111,7 @@ class _Recorder:
         self.active.append(active.copy())
         self.alpha.append(alpha)
         self.error.append(error)
+        self.true_error.append(true_error)
 
 
 def simulate(
@@ -114,6 +131,7 @@ def simulate(
     progress: ProgressCallback | None = None,
     legs: Sequence[LegPlan] | None = None,
     formation_timeout: float = FORMATION_TIMEOUT,
+    environment: SimEnvironment | None = None,
 ) -> SimResult:
     """Fly N point masses from ``start`` (N,2) for ``duration`` seconds of simulated time.
 
@@ -129,6 +147,7 @@ def simulate(
     legs: the legs flown in turn (:mod:`swarm_ctl.flight.legs`, ``params`` is then the
     first one's); None: one leg to the fixed ``params.target``. After the last leg's
     hold the swarm stays with its target until ``duration``.
+    environment: estimator noise, resets and wind (None: exact states, still air).
     """
     if damping not in DAMPING_SOURCES:
         raise ValueError(f"damping must be one of {DAMPING_SOURCES}, not {damping!r}")
@@ -157,33 +176,45 @@ def simulate(
     events: list[Event] = []
     report_every = max(1, steps // 100)
     damp_source = None if damping == "command" else vel
+    env = environment
     for k in range(steps + 1):
         t = k * dt
         if dropping:
             active = t < drop_at
         target = route.target(t)
+        told_pos, told_vel = (pos, vel) if env is None else env.told(pos, vel)
+        damp = damp_source if damp_source is None or env is None else told_vel
         out = tick.step(
-            t, pos, alt, v_cmd, no_climb, no_climb, active, vel, damp_source, target=target
+            t, told_pos, alt, v_cmd, no_climb, no_climb, active, told_vel, damp, target=target
         )
         res = out.law
         if res.events:
             events.extend(res.events)
         if k % rec.every == 0 or k == steps:
             aim = route.target_position(t)
-            error = res.formation_error
-            rec.add(t, pos, vel, v_cmd, res.leader, active, res.alpha, error, aim, route.index)
-        lead_pos = pos[res.leader] if res.leader >= 0 else None
+            true_err = res.formation_error if env is None else shape_error(res, pos)
+            rec.add(
+                t, pos, vel, v_cmd, res.leader, active, res.alpha, res.formation_error,
+                aim, route.index, true_err,
+            )  # fmt: skip
+        # the legs are the controller's: it judges them on what it is told
+        lead_pos = told_pos[res.leader] if res.leader >= 0 else None
         if route.update(t, res, lead_pos, tick.memory.formed) == "next":
             leg = route.leg
             events.extend(
-                tick.begin_leg(leg.params, t, pos, active, leg.keep_leader, route.target(t))
+                tick.begin_leg(leg.params, t, told_pos, active, leg.keep_leader, route.target(t))
             )
         if k == steps:
             break
         v_cmd[:] = out.v
         if dropping:
             vc[~active] *= decay  # a dropped vehicle is told nothing and slows down
-        advance(z, v, vc, dt, lag, decay)
+        if env is None:
+            advance(z, v, vc, dt, lag, decay)
+        else:
+            pushed = env.command(v_cmd, vel, lag, dt)
+            advance(z, v, to_complex(pushed), dt, lag, decay)
+            env.step(t + dt, dt)
         if progress is not None and k % report_every == 0:
             progress(t, duration)
     if progress is not None:
@@ -205,7 +236,23 @@ def simulate(
         leg=np.asarray(rec.leg, dtype=np.int64),
         legs=tuple(route.summary()),
         leg_params=tuple(leg.params for leg in legs),
+        true_error=np.asarray(rec.true_error),
+        resets=() if env is None else tuple(env.reset_times),
+        resets_detected=tick.estimate.resets.copy(),
     )
+
+
+def shape_error(res: StepResult, pos: FloatArray) -> float:
+    """The largest distance of a node's owner from where its node sits relative to the
+    leader, in true positions (inf while a node is free, as the law's error)."""
+    if not math.isfinite(res.formation_error) or res.leader < 0:
+        return res.formation_error
+    owners = np.flatnonzero(res.node_of >= 0)
+    if owners.size == 0:
+        return 0.0
+    offsets = res.nodes[res.node_of[owners]] - res.nodes[res.leader_node]
+    true = pos[owners] - pos[res.leader]
+    return float(np.max(np.hypot(*(true - offsets).T)))
 
 
 @kernel

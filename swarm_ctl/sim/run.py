@@ -25,6 +25,7 @@ from swarm_ctl.record.plots import plot_alpha, plot_trajectories
 from swarm_ctl.record.trajectory import Trajectory, TrajectoryWriter
 from swarm_ctl.safety.envelope import Envelope
 from swarm_ctl.sim.engine import ProgressCallback, SimResult, simulate
+from swarm_ctl.sim.environment import SimEnvironment
 
 
 def to_trajectory(result: SimResult, ids: list[int]) -> Trajectory:
@@ -52,14 +53,16 @@ def simulate_mission(
     lag: float | None = None,
     progress: ProgressCallback | None = None,
 ) -> SimResult:
-    """Simulate a mission with its own settings (``lag`` overrides the file's).
-    ValueError for a mission that follows a live target: there is none here."""
+    """Simulate a mission with its own settings (``lag`` overrides the file's), in its
+    ``simulation`` noise, estimator resets and wind. ValueError for a mission that
+    follows a live target: there is none here."""
     if any(leg.follow is not None for leg in mission.route):
         raise ValueError("simulate cannot follow a live target (target.follow)")
     sim = mission.simulation
+    start = mission.start_positions()
     return simulate(
         mission.control_params,
-        mission.start_positions(),
+        start,
         sim.duration,
         sim.dt,
         output_interval=sim.output_interval,
@@ -69,6 +72,7 @@ def simulate_mission(
         progress=progress,
         legs=plans(mission),
         formation_timeout=mission.flight.formation_timeout,
+        environment=SimEnvironment.from_settings(len(start), sim),
     )
 
 
