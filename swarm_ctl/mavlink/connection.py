@@ -47,7 +47,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from swarm_ctl.mavlink import signing
+from swarm_ctl.mavlink import fast_decode, signing
 from swarm_ctl.mavlink.links import Link
 from swarm_ctl.mavlink.signing import SigningKey
 from swarm_ctl.mavlink.transport import Address, Transport, open_transport
@@ -171,7 +171,10 @@ class LinkEndpoint:
             self.mav.buf_index = 0
             self.mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
         source = None if addr is None else (str(addr[0]), int(addr[1]))
-        msgs = self.mav.parse_buffer(data) or ()
+        if self._datagrams and not self.signed:  # whole frames: the fast decoder's case
+            msgs = fast_decode.parse_datagram(self.mav, data)
+        else:
+            msgs = self.mav.parse_buffer(data) or []
         for msg in msgs:
             if msg.get_type() == "BAD_DATA":
                 self._bad_data(msg, source)
@@ -264,6 +267,34 @@ class LinkEndpoint:
             return False
         return self._write(msg, self.destinations)
 
+    def ready(self, row: int) -> bool:
+        """Can a frame go to vehicle ``row`` now (open, and on udpin heard from)? If
+        not, counted unsent, as :meth:`send` counts it."""
+        if self._transport is not None and (not self._learn or row in self.reply):
+            return True
+        self.unsent += 1
+        return False
+
+    def send_frame(self, raw: bytes, row: int) -> bool:
+        """Queue one frame encoded elsewhere (:mod:`batch_encode`) for vehicle ``row``,
+        which :meth:`ready` said can be sent, with a sequence number from
+        :meth:`take_seq`."""
+        return self._deliver(raw, (self.reply[row] if self._learn else None,))
+
+    def take_seq(self) -> tuple[int, tuple[bytes, int, int] | None]:
+        """The sequence number (and, signing, the key, link id and timestamp) of the
+        next frame this link sends, which is then taken: what :meth:`_write` gives
+        ``msg.pack``, for a frame encoded elsewhere."""
+        seq = self.mav.seq
+        self.mav.seq = (seq + 1) % 256
+        if not self.signed:
+            return seq, None
+        sign = self.mav.signing
+        signing.keep_up_with_the_clock(self.mav)
+        stamp = sign.timestamp
+        sign.timestamp += 1
+        return seq, (sign.secret_key, sign.link_id, stamp)
+
     def _write(self, msg: Any, to: tuple[Address | None, ...] | list[Address]) -> bool:
         """Pack once (one sequence number), send to each of ``to`` (None: the peer)."""
         if self._transport is None:
@@ -272,6 +303,11 @@ class LinkEndpoint:
             signing.keep_up_with_the_clock(self.mav)
         raw = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256  # pack() does not advance it; send() would
+        return self._deliver(raw, to)
+
+    def _deliver(self, raw: bytes, to: tuple[Address | None, ...] | list[Address]) -> bool:
+        """Send one encoded frame to each of ``to``, count it, record it once."""
+        assert self._transport is not None
         ok = False
         for addr in to:
             if self._transport.send(raw, addr):

@@ -52,6 +52,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.clock import VehicleClock
 from swarm_ctl.mavlink import gcs
+from swarm_ctl.mavlink.batch_encode import BatchEncoder
 from swarm_ctl.mavlink.commands import ack_is_ours, ack_mailbox
 from swarm_ctl.mavlink.connection import (
     LinkEndpoint,
@@ -62,6 +63,7 @@ from swarm_ctl.mavlink.connection import (
     Tap,
 )
 from swarm_ctl.mavlink.fleet import BoolArray, FleetState, FloatArray
+from swarm_ctl.mavlink.gcs import GCS_COMPONENT_ID, GCS_SYSTEM_ID
 from swarm_ctl.mavlink.links import Link
 from swarm_ctl.mavlink.param_protocol import param_mailbox
 from swarm_ctl.mavlink.signing import SigningKey
@@ -142,6 +144,11 @@ class _Endpoint(LinkEndpoint):
             return True
         return self.heartbeat and _is_gcs_heartbeat(msg)
 
+    def send_frame(self, raw: bytes, row: int) -> bool:
+        if self.passive:  # only setpoints come this way, and a passive link sends none
+            raise PassiveError(f"link {self.link} is passive: refusing a setpoint frame")
+        return super().send_frame(raw, row)
+
     def _write(self, msg: Any, to: tuple[Address | None, ...] | list[Address]) -> bool:
         if not self._allowed(msg):
             allowed = "nothing but the GCS heartbeat" if self.heartbeat else "nothing"
@@ -186,8 +193,13 @@ class Swarm:
         self.params = param_mailbox()
         self.endpoints: list[_Endpoint] = []  # one per distinct link, in first-use order
         self.conns = self._connect(links, tap)  # one per vehicle row
+        self._endpoint_of = [conn.endpoint for conn in self.conns]
         n = len(vehicle_ids)
         self.v_sp = np.zeros((n, 3))  # NED velocity setpoints
+        self._system_ids = np.array(system_ids, np.int64)
+        self._setpoints = BatchEncoder(
+            mavlink2.MAVLink_set_position_target_local_ned_message, GCS_SYSTEM_ID, GCS_COMPONENT_ID
+        )
         self.streaming = np.zeros(n, bool)
         self._new_setpoints = asyncio.Event()
         self._tasks: list[asyncio.Task[None]] = []
@@ -459,28 +471,31 @@ class Swarm:
             self.send_setpoints()
 
     def send_setpoints(self) -> None:
-        """Send the current setpoint to every streaming vehicle, now."""
-        t_ms = self._boot_ms()
-        for i in np.flatnonzero(self.streaming):
-            vx, vy, vz = self.v_sp[i]
-            self.conns[i].send(
-                mavlink2.MAVLink_set_position_target_local_ned_message(
-                    t_ms,
-                    self.system_ids[i],
-                    mavlink2.MAV_COMP_ID_AUTOPILOT1,
-                    mavlink2.MAV_FRAME_LOCAL_NED,
-                    VELOCITY_MASK,
-                    0.0,
-                    0.0,
-                    0.0,
-                    float(vx),
-                    float(vy),
-                    float(vz),
-                    0.0,
-                    0.0,
-                    0.0,
-                    0.0,
-                    0.0,
-                )
+        """Send the current setpoint to every streaming vehicle, now: one
+        SET_POSITION_TARGET_LOCAL_NED each, all encoded at once (:mod:`batch_encode`,
+        the bytes pymavlink would send), each with its link's next sequence number."""
+        endpoints = self._endpoint_of
+        rows = [i for i in np.flatnonzero(self.streaming).tolist() if endpoints[i].ready(i)]
+        if rows:
+            taken = [endpoints[i].take_seq() for i in rows]
+            index = np.array(rows)
+            v = self.v_sp[index]
+            payloads = self._setpoints.payloads(
+                len(rows),
+                {
+                    "time_boot_ms": self._boot_ms(),
+                    "target_system": self._system_ids[index],
+                    "target_component": mavlink2.MAV_COMP_ID_AUTOPILOT1,
+                    "coordinate_frame": mavlink2.MAV_FRAME_LOCAL_NED,
+                    "type_mask": VELOCITY_MASK,
+                    "vx": v[:, 0],
+                    "vy": v[:, 1],
+                    "vz": v[:, 2],
+                },
             )
+            seq = np.array([s for s, _ in taken], np.int64)
+            signs = [sign for _, sign in taken if sign is not None]
+            frames = self._setpoints.frames(payloads, seq, signs if self.key else None)
+            for i, raw in zip(rows, frames, strict=True):
+                endpoints[i].send_frame(raw, i)
         self.setpoints_sent += 1
