@@ -58,6 +58,7 @@ PX4_XY_VEL_MAX = 12.0
 #: PX4's own modes), when that is above PX4_XY_VEL_MAX.
 SPEED_LIMIT_FACTOR = 2.0
 JUMP_MARGIN = 2.0  # m, on top of speed × time: samples read in one burst after a stall
+_AUTOPILOT = mavlink2.MAV_COMP_ID_AUTOPILOT1
 JUMP_CONFIRM = 10  # consecutive consistent samples that make a jump real (1/3 s of PX4's 30 Hz)
 
 
@@ -84,9 +85,15 @@ def _geodetic(msg: Any) -> tuple[float, float, float]:
     return msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0
 
 
-def _measured(*values: float) -> tuple[float, ...]:
-    """A sample's components, ±inf made NaN: not a measurement, as NaN already says."""
-    return tuple(v if math.isfinite(v) else math.nan for v in values)
+def _measured3(x: float, y: float, z: float) -> tuple[float, float, float]:
+    """A sample's three components, ±inf made NaN: not a measurement, as NaN already
+    says (spelt out: it runs for every position of every vehicle)."""
+    finite = math.isfinite
+    return (
+        x if finite(x) else math.nan,
+        y if finite(y) else math.nan,
+        z if finite(z) else math.nan,
+    )
 
 
 def _geodetic_ok(lat: float, lon: float, alt: float) -> bool:
@@ -144,9 +151,11 @@ class FleetState:
     projection: MapProjection = field(init=False)  # PX4's, around the mission home
     _turn: FloatArray = field(init=False, repr=False)  # (N, 2) cos γ, sin γ
     _origin_key: list[tuple[float, ...] | None] = field(init=False, repr=False)
+    _expected: list[int] = field(init=False, repr=False)  # expected_system_ids as ints
 
     def __post_init__(self) -> None:
         n = self.n = len(self.expected_system_ids)
+        self._expected = [int(v) for v in self.expected_system_ids]
         self.projection = MapProjection(self.home[0], self.home[1])
         self.heard_system_id = np.zeros(n, np.int64)
         self.heard = np.full(n, -math.inf)
@@ -198,12 +207,16 @@ class FleetState:
     # -- the reducer -------------------------------------------------------------------
 
     def apply(self, i: int, msg: Any, now: float) -> None:
-        """Fold one message from vehicle row ``i`` into the state (``now``: monotonic s)."""
-        if msg.get_srcComponent() != mavlink2.MAV_COMP_ID_AUTOPILOT1:
+        """Fold one message from vehicle row ``i`` into the state (``now``: monotonic s).
+
+        Runs for every message of every vehicle (tens of thousands a second at 1,000
+        vehicles): each header field is read once, and ids are compared as ints."""
+        if msg.get_srcComponent() != _AUTOPILOT:
             return  # cameras, gimbals, companions: not the autopilot
-        if msg.get_srcSystem() != self.expected_system_ids[i]:
+        system_id = msg.get_srcSystem()
+        if system_id != self._expected[i]:
             if msg.get_type() == "HEARTBEAT" and msg.type != mavlink2.MAV_TYPE_GCS:
-                self.foreign[i].add(msg.get_srcSystem())
+                self.foreign[i].add(system_id)
             return
         self._count(i, msg.get_seq())
         self.heard[i] = now
@@ -213,10 +226,10 @@ class FleetState:
 
     def _count(self, i: int, seq: int) -> None:
         """Packet loss from MAVLink sequence gaps (the sequence wraps at 256)."""
-        last = self.last_seq[i]
+        last = self.last_seq.item(i)
         if last >= 0:
             gap = (seq - last - 1) % 256
-            if gap < 128:  # a large "gap" is a reordered or duplicated packet
+            if 0 < gap < 128:  # a large "gap" is a reordered or duplicated packet
                 self.lost[i] += gap
         self.received[i] += 1
         self.last_seq[i] = seq
@@ -235,8 +248,8 @@ class FleetState:
         if not self._plausible(i, msg, now):
             return
         # PX4 sends NaN for what it does not know; ±inf is no measurement either
-        self.local[i] = _measured(msg.x, msg.y, msg.z)
-        self.local_vel[i] = _measured(msg.vx, msg.vy, msg.vz)
+        self.local[i] = _measured3(msg.x, msg.y, msg.z)
+        self.local_vel[i] = _measured3(msg.vx, msg.vy, msg.vz)
         self.local_heard[i] = now
         boot = msg.time_boot_ms / 1000.0
         self.boot_s[i] = boot
