@@ -2,7 +2,8 @@
 
 A transport moves bytes only; framing and parsing live in :mod:`swarm_ctl.mavlink.connection`.
 UDP reads its own non-blocking socket from the event loop's reader callbacks, draining
-it each time (see :class:`_Udp`); TCP uses asyncio's streams. A serial port has no
+it each time (see :class:`_Udp`); on Linux every UDP socket of the loop sits behind one
+epoll and one reader callback (:class:`_UdpHub`); TCP uses asyncio's streams. A serial port has no
 asyncio driver in the standard library, so its blocking reads and writes run on two
 worker threads that hand data to the event loop; nothing blocking ever runs on the
 loop itself.
@@ -13,8 +14,10 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import queue
+import select
 import socket
 import threading
+import weakref
 from collections.abc import Callable
 from typing import Protocol
 
@@ -64,7 +67,21 @@ class _Udp:
         self.on_data = on_data
         self.remote = remote
         self._loop = asyncio.get_running_loop()
-        self._loop.add_reader(sock.fileno(), self._read_ready)
+        self._hub = _UdpHub.of(self._loop)
+        if self._hub is None:
+            self._loop.add_reader(sock.fileno(), self._read_ready)
+        else:
+            self._hub.add(sock.fileno(), self)
+
+    def read_one(self) -> None:
+        """One datagram, if there is one (the hub knows there is)."""
+        try:
+            data, addr = self.sock.recvfrom(UDP_MAX_DATAGRAM)
+        except OSError:  # nothing after all, ICMP port unreachable and the like
+            return
+        if self.remote is None:
+            self.remote = (str(addr[0]), int(addr[1]))
+        self.on_data(data, addr)
 
     def _read_ready(self) -> None:
         for _ in range(UDP_DRAIN_MAX):
@@ -90,12 +107,73 @@ class _Udp:
 
     def close(self) -> None:
         if self.sock.fileno() >= 0:
-            self._loop.remove_reader(self.sock.fileno())
+            if self._hub is None:
+                self._loop.remove_reader(self.sock.fileno())
+            else:
+                self._hub.remove(self.sock.fileno())
             self.sock.close()
 
     @property
     def peer(self) -> str:
         return f"{self.remote[0]}:{self.remote[1]}" if self.remote else "(no peer yet)"
+
+
+class _UdpHub:
+    """Every UDP socket of one event loop behind one level-triggered epoll, with one
+    reader callback for all of them.
+
+    asyncio makes each ready socket its own callback (a selector key, a handle, a
+    context switch into it), and draining a socket ends with a ``recvfrom`` that fails;
+    at 1,000 vehicles that is per datagram and a good part of a core. Here one callback
+    asks the epoll which sockets hold data and reads one datagram from each, round
+    after round until none does (at most :data:`UDP_DRAIN_MAX` rounds, so a flooded
+    link cannot starve the loop): every socket drained, as :class:`_Udp` promises, each
+    in its own order, none before the others.
+    """
+
+    def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
+        self._loop = weakref.ref(loop)  # the registry's value must not keep its key alive
+        self._epoll = select.epoll()
+        self._socks: dict[int, _Udp] = {}
+        loop.add_reader(self._epoll.fileno(), self._ready)
+
+    @classmethod
+    def of(cls, loop: asyncio.AbstractEventLoop) -> _UdpHub | None:
+        """The loop's hub (made on first use); None where there is no epoll."""
+        if not hasattr(select, "epoll"):
+            return None
+        hub = _HUBS.get(loop)
+        if hub is None:
+            hub = _HUBS[loop] = cls(loop)
+        return hub
+
+    def add(self, fd: int, udp: _Udp) -> None:
+        self._epoll.register(fd, select.EPOLLIN)
+        self._socks[fd] = udp
+
+    def remove(self, fd: int) -> None:
+        """Forget a socket (before it is closed); the last one closes the hub."""
+        self._epoll.unregister(fd)
+        del self._socks[fd]
+        loop = self._loop()
+        if not self._socks and loop is not None:
+            loop.remove_reader(self._epoll.fileno())
+            self._epoll.close()
+            _HUBS.pop(loop, None)
+
+    def _ready(self) -> None:
+        socks = self._socks
+        for _ in range(UDP_DRAIN_MAX):
+            events = self._epoll.poll(0, len(socks) or 1)
+            if not events:
+                return
+            for fd, _ in events:
+                udp = socks.get(fd)
+                if udp is not None:  # a callback may have closed it meanwhile
+                    udp.read_one()
+
+
+_HUBS: weakref.WeakKeyDictionary[asyncio.AbstractEventLoop, _UdpHub] = weakref.WeakKeyDictionary()
 
 
 def _udp_socket(host: str, port: int, vehicles: int = 1) -> socket.socket:
