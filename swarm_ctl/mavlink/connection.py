@@ -1,6 +1,10 @@
 """MAVLink over a transport: framing, parsing and encoding, and who each message is for.
 
-pymavlink's ``MAVLink`` object does the MAVLink 2 framing; :class:`LinkEndpoint` binds one
+pymavlink's ``MAVLink`` object does the MAVLink 2 framing (on an unsigned UDP link the
+telemetry the fleet folds in is decoded by :mod:`swarm_ctl.mavlink.fast_decode` into the
+same message objects, every other frame by pymavlink; setpoints come encoded from
+:mod:`swarm_ctl.mavlink.batch_encode`, :meth:`LinkEndpoint.send_frame`);
+:class:`LinkEndpoint` binds one
 to a :mod:`swarm_ctl.mavlink.transport` and hands every parsed message to the callback
 with the vehicle row it comes from, and its raw bytes to the tap, so the flight log
 records exactly what crossed the wire. It never blocks: parsing runs in the transport's
