@@ -164,6 +164,8 @@ class _UdpHub:
     def _ready(self) -> None:
         socks = self._socks
         for _ in range(UDP_DRAIN_MAX):
+            if self._epoll.closed:  # a callback closed the last socket
+                return
             events = self._epoll.poll(0, len(socks) or 1)
             if not events:
                 return
