@@ -478,24 +478,28 @@ class Swarm:
         rows = [i for i in np.flatnonzero(self.streaming).tolist() if endpoints[i].ready(i)]
         if rows:
             taken = [endpoints[i].take_seq() for i in rows]
-            index = np.array(rows)
-            v = self.v_sp[index]
-            payloads = self._setpoints.payloads(
-                len(rows),
-                {
-                    "time_boot_ms": self._boot_ms(),
-                    "target_system": self._system_ids[index],
-                    "target_component": mavlink2.MAV_COMP_ID_AUTOPILOT1,
-                    "coordinate_frame": mavlink2.MAV_FRAME_LOCAL_NED,
-                    "type_mask": VELOCITY_MASK,
-                    "vx": v[:, 0],
-                    "vy": v[:, 1],
-                    "vz": v[:, 2],
-                },
-            )
             seq = np.array([s for s, _ in taken], np.int64)
             signs = [sign for _, sign in taken if sign is not None]
+            payloads = self._setpoint_payloads(np.array(rows))
             frames = self._setpoints.frames(payloads, seq, signs if self.key else None)
             for i, raw in zip(rows, frames, strict=True):
                 endpoints[i].send_frame(raw, i)
         self.setpoints_sent += 1
+
+    def _setpoint_payloads(self, rows: np.ndarray[Any, np.dtype[np.int64]]) -> Any:
+        """The SET_POSITION_TARGET_LOCAL_NED payloads of vehicle ``rows``: velocity only,
+        in each vehicle's LOCAL_NED frame, addressed to its autopilot."""
+        v = self.v_sp[rows]
+        return self._setpoints.payloads(
+            len(rows),
+            {
+                "time_boot_ms": self._boot_ms(),
+                "target_system": self._system_ids[rows],
+                "target_component": mavlink2.MAV_COMP_ID_AUTOPILOT1,
+                "coordinate_frame": mavlink2.MAV_FRAME_LOCAL_NED,
+                "type_mask": VELOCITY_MASK,
+                "vx": v[:, 0],
+                "vy": v[:, 1],
+                "vz": v[:, 2],
+            },
+        )

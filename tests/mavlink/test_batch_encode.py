@@ -166,3 +166,51 @@ def raw_field(raw: bytes, name: str) -> Any:
     """A field of the frame ``raw``, as pymavlink decodes it."""
     (msg,) = mavlink2.MAVLink(None, 1, 1).parse_buffer(raw) or []
     return getattr(msg, name)
+
+
+async def test_signed_swarm_setpoints_verify_and_are_pymavlinks(tmp_path: Any) -> None:
+    """With a key the batch path signs each setpoint with its link's next timestamp:
+    the vehicle, holding the key, verifies every one, and each is byte for byte what
+    pymavlink's signing framer makes of the same setpoint, sequence and timestamp."""
+    secret = bytes(range(1, 33))
+    key = signing.SigningKey(tmp_path / "key", secret)
+    port = free_udp_port()
+    tapped: list[bytes] = []
+    swarm = Swarm(
+        [1],
+        [1],
+        [parse_link(f"udpin://127.0.0.1:{port}")],
+        HOME,
+        VehicleClock(1.0),
+        20.0,
+        tap=tapped.append,
+        key=key,
+    )
+    endpoint = swarm.endpoints[0]
+    await endpoint.open()
+    vehicle = await open_peer()
+    s = vehicle.mav.signing
+    s.secret_key, s.sign_outgoing, s.timestamp = secret, True, signing.wall_timestamp()
+    assert vehicle.transport is not None
+    try:
+        vehicle.send(px4_heartbeat(), ("127.0.0.1", port))
+        async with asyncio.timeout(5):
+            while not endpoint.reply:
+                await asyncio.sleep(0.005)
+        swarm.v_sp[0] = (0.5, 2.0, -1.0)
+        swarm.streaming[0] = True
+        for _ in range(20):
+            swarm.send_setpoints()
+        for _ in range(20):
+            got = await vehicle.next("SET_POSITION_TARGET_LOCAL_NED")
+            assert got._signed and (got.vx, got.vy, got.vz) == (0.5, 2.0, -1.0)
+        assert s.badsig_count == 0 and s.reject_count == 0
+        oracle = signing.framer(key, link_id=0)
+        for k, raw in enumerate(tapped[-20:]):
+            (msg,) = mavlink2.MAVLink(None, 1, 1).parse_buffer(raw) or []
+            oracle.seq = k
+            oracle.signing.timestamp = int.from_bytes(raw[-12:-6], "little")
+            assert raw == bytes(msg.pack(oracle))
+    finally:
+        endpoint.close()
+        vehicle.transport.close()
