@@ -657,12 +657,19 @@ class Flight:
             self.log.flush()
             await asyncio.sleep(1.0 / SNAPSHOT_RATE)
 
-    def _target_now(self) -> tuple[float, float]:
-        """Where the target is now, for the viewers (a followed one: its last report)."""
+    def _target_now(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """Where the flown leg's target is now and how fast it moves, for the viewers
+        (a followed one: its last report; not heard yet: unknown, NaN)."""
         now = self.clock.now()
         source = self.sources.get(self.route.index)
+        if source is not None and not source.first.is_set():
+            return (math.nan, math.nan), (0.0, 0.0)
         live = source.state(now, math.inf) if source is not None else None
-        return self.route.target_position(now, live)
+        state = self.route.target(now, live)
+        if state is None:  # a fixed target
+            return self.route.leg.params.target, (0.0, 0.0)
+        (x, y), (vx, vy) = state.position.tolist(), state.velocity.tolist()
+        return (x, y), (vx, vy)
 
     def _publish_snapshot(self) -> None:
         if self.viewers:
@@ -672,6 +679,7 @@ class Flight:
 
     def snapshot(self) -> SwarmSnapshot:
         """The swarm now, for the terminal, MQTT and the dashboard."""
+        target, target_velocity = self._target_now()
         return vehicle_views(
             self.fleet,
             self.swarm.vehicle_ids,
@@ -679,9 +687,12 @@ class Flight:
             link_timeout=self.settings.link_timeout,
             phase=str(self.phase),
             law=self.last.law if self.last is not None else None,
-            target=self._target_now(),
+            target=target,
             drops={d.index: d.reason for d in self.result.drops},
             message=self.journal.message,
             v_cmd=self.v_cmd,
             steering=self.phase in CONTROLLED,
+            target_velocity=target_velocity,
+            leg=self.route.index,
+            legs=len(self.route.legs),
         )

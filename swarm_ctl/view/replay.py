@@ -38,10 +38,12 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from swarm_ctl.control.target import TargetState
 from swarm_ctl.mavlink.fleet import FleetState, FloatArray, IntArray
 from swarm_ctl.mission import Mission
 from swarm_ctl.view.observe import FormationObserver
 from swarm_ctl.view.replay_log import LogEvent, ReplayError, ReplayLog, read_log
+from swarm_ctl.view.route_log import RouteLog
 from swarm_ctl.view.snapshot import SwarmSnapshot
 from swarm_ctl.view.viewer import Viewer
 
@@ -60,8 +62,25 @@ class LawObserver(Protocol):
     a checkpoint.
     """
 
-    def step(self, fleet: FleetState, now: float, damping: FloatArray | None = None) -> Any:
-        """One step of the law at ``now``."""
+    def step(
+        self,
+        fleet: FleetState,
+        now: float,
+        damping: FloatArray | None = None,
+        target: TargetState | None = None,
+    ) -> Any:
+        """One step of the law at ``now`` toward ``target`` (None: the leg's fixed one)."""
+        ...
+
+    @property
+    def leg(self) -> int:
+        """The leg the law flies."""
+        ...
+
+    def begin_leg(
+        self, leg: int, fleet: FleetState, now: float, target: TargetState | None = None
+    ) -> None:
+        """Fly leg ``leg`` from ``now`` on."""
         ...
 
     def snapshot(
@@ -190,6 +209,7 @@ class LogFold:
         self.dt = 1.0 / mission.flight.control_rate
         self.checkpoints = checkpoints or Checkpoints()
         self.phases = Phases(log.events)
+        self.route = RouteLog(mission, log.events)
         self.steps = law_ticks(log, self.phases).tolist()
         self._rows = log.rows.tolist()
         self._t = log.t.tolist()
@@ -234,7 +254,10 @@ class LogFold:
             at = steps[state.step]
             self._packets_to(at)
             now = self._t[at]
-            state.observer.step(state.fleet, now, self._damping(now))
+            target, leg = self.route.law_target(now), self.route.leg_at(now)
+            if leg != state.observer.leg:  # the flight began the next leg here
+                state.observer.begin_leg(leg, state.fleet, now, target)
+            state.observer.step(state.fleet, now, self._damping(now), target)
             state.step += 1
         self._packets_to(end)
         state.t = t
@@ -283,10 +306,31 @@ class LogFold:
         snap = self.state.observer.snapshot(
             self.state.fleet, t, phase, messages[-1] if messages else "", self.setpoints(t), drops
         )
+        snap = self._target_now(snap, t)
         if phase in STEERING:
             return snap
         # outside formation the flight shows the law's leader and errors, not its terms
         return replace(snap, nodes=(), vehicles=tuple(replace(v, forces={}) for v in snap.vehicles))
+
+    def _target_now(self, snap: SwarmSnapshot, t: float) -> SwarmSnapshot:
+        """``snap`` with the leg flown at ``t`` and its target then (not at the law's
+        last step: between steps, and outside the formation, the target moves on)."""
+        target, leg = self.route.target_at(t), self.route.leg_at(t)
+        if target is None:  # a followed target never reported
+            position, velocity = (math.nan, math.nan), (0.0, 0.0)
+        else:
+            (x, y), (vx, vy) = target.position.tolist(), target.velocity.tolist()
+            position, velocity = (x, y), (vx, vy)
+        lead = next((v for v in snap.vehicles if v.vehicle_id == snap.leader_vehicle_id), None)
+        dist = math.nan if lead is None else math.hypot(lead.x - position[0], lead.y - position[1])
+        return replace(
+            snap,
+            target=position,
+            target_velocity=velocity,
+            leg=leg,
+            legs=self.route.count,
+            distance_to_target=dist,
+        )
 
 
 class PlayClock(Protocol):

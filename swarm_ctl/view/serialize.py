@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 
 if TYPE_CHECKING:
-    from swarm_ctl.mission import Mission, ObstacleSpec
+    from swarm_ctl.mission import Leg, Mission, ObstacleSpec
     from swarm_ctl.view.snapshot import SwarmSnapshot, VehicleView
 
 Mode = Literal["fly", "watch", "replay"]
@@ -91,8 +91,40 @@ def snapshot(snap: SwarmSnapshot) -> dict[str, Any]:
         "distance_to_target_m": num(snap.distance_to_target),
         "message": snap.message,
         "nodes_m": [_xy(x, y) for x, y in snap.nodes],
+        "target_m": _xy(*snap.target),
+        "target_velocity_m_s": _xy(*snap.target_velocity),
+        "leg": snap.leg,
+        "leg_count": snap.legs,
         "vehicles": [vehicle(v) for v in snap.vehicles],
     }
+
+
+def _motion(leg: Leg) -> str:
+    if leg.follow is not None:
+        return "follow"
+    if leg.track is not None:
+        return "track" if len(leg.track) > 1 else "fixed"
+    return "velocity" if leg.velocity is not None and any(leg.velocity) else "fixed"
+
+
+def legs(mission: Mission) -> list[dict[str, Any]]:
+    """Every leg of the route as a viewer draws it before it is flown: where its target
+    starts (null for a followed one, known only live), how it moves, and a track's
+    waypoints."""
+    out = []
+    for leg in mission.route:
+        start = leg.start
+        out.append(
+            {
+                "target_m": None if start is None else _xy(*start),
+                "approach_angle_rad": num(leg.approach_angle, _RAD),
+                "reach_radius_m": num(leg.reach_radius),
+                "motion": _motion(leg),
+                "velocity_m_s": None if leg.velocity is None else _xy(*leg.velocity),
+                "track_m": [_xy(*w.position) for w in leg.track or ()],
+            }
+        )
+    return out
 
 
 def _obstacle(spec: ObstacleSpec) -> dict[str, Any]:
@@ -122,7 +154,8 @@ def scene(
             "lon_deg": mission.home.lon,
             "alt_m": mission.home.alt,
         },
-        # the first leg's target where it starts (the live state is in each snapshot)
+        # the first leg's target where it starts (kept for older readers: the live
+        # target is in each snapshot, every leg in ``legs``)
         "target_m": _xy(*mission.control_params.target),
         "approach_angle_rad": num(mission.route[0].approach_angle, _RAD),
         "reach_radius_m": num(mission.route[0].reach_radius),
@@ -138,6 +171,7 @@ def scene(
             "max_alt_m": num(fence.max_alt),
         },
         "vehicle_ids": mission.vehicle_ids(),
+        "legs": legs(mission),
         "background": None
         if background is None
         else {

@@ -5,7 +5,9 @@ consumers never touch the live vehicle states, so a slow consumer can drop snaps
 but never delay a setpoint. Besides the telemetry, a snapshot carries what the control
 law made of it at its last step: each vehicle's force-field terms (the names of
 :data:`swarm_ctl.control.TERMS`), its velocity setpoint, and the virtual nodes, so a
-viewer can draw why every vehicle moves the way it does.
+viewer can draw why every vehicle moves the way it does. It also says which leg of
+the mission's route is flown and where that leg's target is now (a moving or followed
+target is not where the mission file starts it), so a viewer draws the live target.
 """
 
 from __future__ import annotations
@@ -75,6 +77,12 @@ class SwarmSnapshot:
     message: str = ""  # last notable event, for the status line
     #: the formation's virtual nodes (x, y) in line order, at the last control step
     nodes: tuple[tuple[float, float], ...] = field(default_factory=tuple)
+    #: the flown leg's target now (x, y) [m], NaN while unknown (a followed target
+    #: not heard yet); its velocity [m/s], zero for a fixed one
+    target: tuple[float, float] = (math.nan, math.nan)
+    target_velocity: tuple[float, float] = (0.0, 0.0)
+    leg: int = 0  # the leg flown (0-based, as the flight log's ``leg`` fields)
+    legs: int = 1  # how many legs the mission's route has
 
 
 def vehicle_views(
@@ -90,10 +98,14 @@ def vehicle_views(
     message: str,
     v_cmd: FloatArray | None = None,
     steering: bool = True,
+    target_velocity: tuple[float, float] = (0.0, 0.0),
+    leg: int = 0,
+    legs: int = 1,
 ) -> SwarmSnapshot:
     """A snapshot of the fleet's telemetry arrays (rows named by ``vehicle_ids``) and
     of the control law's last step ``law`` when there was one: leader, α, formation
-    error, and (while the law is ``steering``) each vehicle's terms and the nodes."""
+    error, and (while the law is ``steering``) each vehicle's terms and the nodes;
+    ``target`` (and ``target_velocity``) is leg ``leg``'s target now."""
     leader = law.leader if law is not None else -1
     formation_error = law.formation_error if law is not None else math.inf
     alpha = law.alpha if law is not None else 0.0
@@ -145,4 +157,8 @@ def vehicle_views(
         vehicles=views,
         message=message,
         nodes=() if nodes is None else tuple((float(x), float(y)) for x, y in nodes),
+        target=(float(target[0]), float(target[1])),
+        target_velocity=(float(target_velocity[0]), float(target_velocity[1])),
+        leg=leg,
+        legs=legs,
     )

@@ -136,4 +136,9 @@ def swarm_snapshot(form: Mapping[str, Any], states: Iterable[Mapping[str, Any]])
         vehicles=tuple(vehicle_view(s["vehicle"]) for s in states),
         message=str(form["message"]),
         nodes=tuple(_xy(xy) for xy in form["nodes_m"]),
+        # absent from a publisher older than legs: unknown target, one leg
+        target=_xy(form.get("target_m") or (None, None)),
+        target_velocity=_xy(form.get("target_velocity_m_s") or (0.0, 0.0)),
+        leg=int(form.get("leg", 0)),
+        legs=int(form.get("leg_count", 1)),
     )
