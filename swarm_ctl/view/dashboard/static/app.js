@@ -68,6 +68,12 @@
     view: { cx: 0, cy: 0, scale: 2 },
     follow: false,
     backgroundLoaded: false,
+    target: null,           // [x_m, y_m] of the flown leg's target now (null: unknown)
+    targetDrawn: null,      // where the map last drew it
+    drawnFrameT: null,      // t_s of the snapshot the map last drew
+    otherLegsDrawn: [],     // the legs drawn faintly beside the flown one (0-based)
+    leg: 0,                 // the leg flown, 0-based
+    legCount: 1,
   };
   window.dashboardState = state;
 
@@ -289,6 +295,10 @@
     state.leaderId = f.leader_id;
     state.vehicleCount = f.vehicles.length;
     state.nodeCount = f.nodes_m.length;
+    state.leg = Number.isInteger(f.leg) ? f.leg : 0;
+    state.legCount = Number.isInteger(f.leg_count) ? f.leg_count : 1;
+    const live = liveTarget();
+    state.target = live ? [live.x, live.y] : null;
     const positions = {};
     for (const v of f.vehicles) {
       if (finite(v.x_m) && finite(v.y_m)) {
@@ -396,6 +406,8 @@
     $('leader').textContent = idText(f.leader_id);
     $('ferr').textContent = fmt(f.formation_error_m, 2, ' m');
     $('dist').textContent = fmt(f.distance_to_target_m, 1, ' m');
+    $('leg-field').hidden = state.legCount <= 1;
+    $('leg').textContent = `${state.leg + 1}/${state.legCount}`;
     $('alpha').textContent = finite(f.alpha_rad) ? ((f.alpha_rad * 180) / Math.PI).toFixed(1) + '°' : DASH;
     $('message').textContent = f.message || '';
   }
@@ -634,9 +646,7 @@
       for (const n of frame.nodes_m) if (finite(n[0]) && finite(n[1])) pts.push(n);
     }
     if (scene) {
-      const [tx, ty] = scene.target_m;
-      const r = scene.reach_radius_m || 0;
-      pts.push([tx - r, ty - r], [tx + r, ty + r]);
+      for (const t of sceneTargets()) pts.push([t.x - t.r, t.y - t.r], [t.x + t.r, t.y + t.r]);
       if (pts.length <= 2) {
         pts.push([0, 0]);
         for (const o of scene.obstacles) {
@@ -680,8 +690,14 @@
     if (scene) {
       drawGeofence();
       drawObstacles();
-      drawApproach();
-      drawTarget();
+      const live = liveTarget();
+      drawLegs(live);
+      if (live) {
+        drawApproach(live);
+        drawTarget(live);
+      }
+      state.targetDrawn = live ? [live.x, live.y] : null;
+      state.drawnFrameT = frame ? frame.t_s : null;
     }
     if (frame) {
       drawNodes();
@@ -777,10 +793,85 @@
     }
   }
 
+  /** The scene's legs (a scene older than legs: its one target). */
+  function sceneLegs() {
+    if (!scene) return [];
+    if (Array.isArray(scene.legs) && scene.legs.length > 0) return scene.legs;
+    return [{ target_m: scene.target_m, approach_angle_rad: scene.approach_angle_rad,
+      reach_radius_m: scene.reach_radius_m, motion: 'fixed', velocity_m_s: null, track_m: [] }];
+  }
+
+  /** Every leg's target where it starts, with its reach radius (the fit shows them). */
+  function sceneTargets() {
+    const out = [];
+    for (const leg of sceneLegs()) {
+      const p = leg.target_m;
+      if (p && finite(p[0]) && finite(p[1])) out.push({ x: p[0], y: p[1], r: leg.reach_radius_m || 0 });
+    }
+    return out;
+  }
+
+  /** The flown leg's target now: the snapshot's (it moves), else where the leg starts it. */
+  function liveTarget() {
+    const legs = sceneLegs();
+    const k = Math.min(Math.max(state.leg, 0), Math.max(legs.length - 1, 0));
+    const leg = legs[k];
+    if (!leg) return null;
+    let p = frame && Array.isArray(frame.target_m) ? frame.target_m : null;
+    if (!(p && finite(p[0]) && finite(p[1]))) {
+      // an older publisher sends no live target; a followed one not heard yet is unknown
+      if (frame && Array.isArray(frame.target_m) && leg.motion === 'follow') return null;
+      p = leg.target_m;
+    }
+    if (!(p && finite(p[0]) && finite(p[1]))) return null;
+    const v = frame && Array.isArray(frame.target_velocity_m_s) ? frame.target_velocity_m_s : [0, 0];
+    return { x: p[0], y: p[1], vx: finite(v[0]) ? v[0] : 0, vy: finite(v[1]) ? v[1] : 0,
+      beta: leg.approach_angle_rad, r: leg.reach_radius_m, leg: k, moving: leg.motion !== 'fixed', track: leg.track_m || [] };
+  }
+
+  /** The other legs faintly (the ones to come numbered), the flown leg's track. */
+  function drawLegs(live) {
+    const legs = sceneLegs();
+    const current = live ? live.leg : state.leg;
+    const others = [];
+    ctx.font = '12px system-ui, sans-serif';
+    for (let k = 0; k < legs.length; k++) {
+      const leg = legs[k];
+      const track = (leg.track_m || []).filter((p) => finite(p[0]) && finite(p[1]));
+      const done = k < current;
+      if (track.length > 1) {
+        ctx.strokeStyle = k === current ? 'rgba(240, 98, 146, 0.45)' : 'rgba(240, 98, 146, 0.15)';
+        ctx.lineWidth = 1.5;
+        ctx.setLineDash([3, 5]);
+        ctx.beginPath();
+        ctx.moveTo(sx(track[0][0]), sy(track[0][1]));
+        for (const p of track.slice(1)) ctx.lineTo(sx(p[0]), sy(p[1]));
+        ctx.stroke();
+        ctx.setLineDash([]);
+      }
+      const p = leg.target_m;
+      if (k === current || !p || !finite(p[0]) || !finite(p[1])) continue;
+      ctx.strokeStyle = done ? 'rgba(240, 98, 146, 0.15)' : 'rgba(240, 98, 146, 0.4)';
+      ctx.lineWidth = 1;
+      ctx.setLineDash([5, 4]);
+      circle(p[0], p[1], leg.reach_radius_m);
+      ctx.stroke();
+      ctx.setLineDash([]);
+      const px = sx(p[0]);
+      const py = sy(p[1]);
+      line(px - 6, py, px + 6, py);
+      line(px, py - 6, px, py + 6);
+      ctx.fillStyle = ctx.strokeStyle;
+      ctx.fillText(`${k + 1}`, px + 7, py - 6);
+      others.push(k);
+    }
+    state.otherLegsDrawn = others;
+  }
+
   /** The approach line: the leader comes in along β through the target. */
-  function drawApproach() {
-    const [tx, ty] = scene.target_m;
-    const beta = scene.approach_angle_rad;
+  function drawApproach(t) {
+    const [tx, ty] = [t.x, t.y];
+    const beta = t.beta;
     const ax = Math.cos(beta);
     const ay = Math.sin(beta);
     const far = (4 * Math.max(W, H)) / view.scale;
@@ -791,20 +882,21 @@
     ctx.setLineDash([2, 6]);
     line(sx(tx), sy(ty), sx(tx + ax * far), sy(ty + ay * far));
     ctx.setLineDash([]);
-    const back = Math.max(scene.reach_radius_m * view.scale + 30, 60);
+    const back = Math.max(t.r * view.scale + 30, 60);
     arrow(sx(tx) - ax * back, sy(ty) + ay * back, ax * (back - 6), -ay * (back - 6), 'rgba(176, 190, 197, 0.9)', 2);
     ctx.fillStyle = '#b0bec5';
     ctx.font = '12px system-ui, sans-serif';
     ctx.fillText(`β ${((beta * 180) / Math.PI).toFixed(0)}°`, sx(tx) - ax * back + 6, sy(ty) + ay * back - 6);
   }
 
-  function drawTarget() {
-    const [tx, ty] = scene.target_m;
+  /** The flown leg's target where it is now, its velocity as an arrow when it moves. */
+  function drawTarget(t) {
+    const [tx, ty] = [t.x, t.y];
     ctx.strokeStyle = '#f06292';
     ctx.fillStyle = 'rgba(240, 98, 146, 0.08)';
     ctx.lineWidth = 1.5;
     ctx.setLineDash([5, 4]);
-    circle(tx, ty, scene.reach_radius_m);
+    circle(tx, ty, t.r);
     ctx.fill();
     ctx.stroke();
     ctx.setLineDash([]);
@@ -813,9 +905,13 @@
     ctx.lineWidth = 2;
     line(px - 9, py, px + 9, py);
     line(px, py - 9, px, py + 9);
+    if (Math.hypot(t.vx, t.vy) > 0.05) {
+      arrow(px, py, t.vx * ARROW_PX_PER_M_S, -t.vy * ARROW_PX_PER_M_S, '#f06292', 2);
+    }
     ctx.fillStyle = '#f06292';
     ctx.font = '12px system-ui, sans-serif';
-    ctx.fillText('target', px + 8, py - 8);
+    const legs = sceneLegs().length;
+    ctx.fillText(legs > 1 ? `target ${t.leg + 1}` : 'target', px + 8, py - 8);
   }
 
   /** The virtual nodes as the paper draws them: circles of the active radius d/2. */
