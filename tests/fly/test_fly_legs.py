@@ -23,6 +23,10 @@ from swarm_ctl.flight.outcome import Exit
 from swarm_ctl.mavlink.geo import MapProjection
 from swarm_ctl.mission import Mission, load_mission
 from swarm_ctl.record.trajectory import Trajectory, read_trajectory
+from swarm_ctl.view.observe import FormationObserver
+from swarm_ctl.view.replay import LogFold
+from swarm_ctl.view.replay_log import read_log
+from swarm_ctl.view.snapshot import SwarmSnapshot
 from tests.fly.conftest import ROOT, Recorder, fly_file, lean
 from tests.ports import free_base_port
 
@@ -35,6 +39,7 @@ class Flown:
     outcome: Any
     traj: Trajectory
     events: list[dict[str, Any]]
+    seen: Recorder  # what the flight's viewers were given
 
     def of(self, kind: str) -> list[dict[str, Any]]:
         return [e for e in self.events if e["kind"] == kind]
@@ -44,10 +49,12 @@ class Flown:
 def _flown(name: str, tmp: Path) -> Flown:
     tmp.mkdir(parents=True, exist_ok=True)
     path = lean(ROOT / "missions" / name, tmp / name)
-    outcome = asyncio.run(fly_file(path, tmp / "log", speed=SPEED))
+    seen = Recorder()
+    outcome = asyncio.run(fly_file(path, tmp / "log", speed=SPEED, viewers=[seen]))
     log = outcome.log_dir
     events = [json.loads(line) for line in (log / "events.jsonl").read_text().splitlines()]
-    return Flown(load_mission(path), outcome, read_trajectory(log / "trajectory.csv"), events)
+    traj = read_trajectory(log / "trajectory.csv")
+    return Flown(load_mission(path), outcome, traj, events, seen)
 
 
 @pytest.fixture(scope="module")
@@ -104,6 +111,64 @@ def test_moving_target_is_tracked_in_formation(flown: Any) -> None:
     # simulate) and the leader stays with the target (0.8 m in simulate)
     assert leg["max_formation_error_held"] < 0.15 * d, leg
     assert leg["max_leader_distance_held"] < 0.25 * run.mission.route[0].reach_radius, leg
+
+
+def _steered(run: Flown) -> list[SwarmSnapshot]:
+    return [s for s in run.seen.snapshots if s.phase in ("formation", "hold")]
+
+
+def _replayed(run: Flown, snaps: list[SwarmSnapshot]) -> list[SwarmSnapshot]:
+    """The replay's snapshot of the flight's log at each of ``snaps``' times."""
+    fold = LogFold(read_log(run.outcome.log_dir), FormationObserver)
+    out = []
+    for snap in snaps:
+        fold.move(snap.t)
+        out.append(fold.snapshot())
+    return out
+
+
+def test_viewers_and_replay_see_the_moving_target_where_it_is(flown: Any) -> None:
+    """The flight's snapshots carry the target where its track has it now (not where
+    the mission starts it), with its velocity; the replay of the log shows the same."""
+    run: Flown = flown("moving_target.yaml")
+    motion = run.mission.route[0].motion
+    assert motion is not None
+    start = next(e["t"] for e in run.of("phase") if e["phase"] == "formation")
+    snaps = _steered(run)
+    assert len(snaps) > 20
+    for snap in snaps:
+        # the flight's leg began at its tick, its phase event a few ms later (at 3 m/s
+        # 0.1 m; by a corner waypoint, the segment before or after it)
+        want = motion.state(snap.t - start)
+        assert snap.target == pytest.approx(tuple(want.position), abs=0.1), snap.t
+        velocities = [tuple(motion.state(snap.t - start + dt).velocity) for dt in (-0.03, 0, 0.03)]
+        assert any(snap.target_velocity == pytest.approx(v, abs=1e-6) for v in velocities)
+        assert (snap.leg, snap.legs) == (0, 1)
+    # it drove east and turned north: the viewers saw it move far from where it began
+    first, last = snaps[0].target, snaps[-1].target
+    # (the first snapshot comes within one snapshot period, 0.2 s at 3 m/s)
+    assert first == pytest.approx(run.mission.route[0].start, abs=0.6)
+    assert last[0] == pytest.approx(220.0) and last[1] > 75.0, last
+    every = snaps[:: max(1, len(snaps) // 15)]
+    for flew, replayed in zip(every, _replayed(run, every), strict=True):
+        assert replayed.target == pytest.approx(flew.target, abs=0.1), flew.t
+        assert replayed.target_velocity == pytest.approx(flew.target_velocity, abs=1e-6)
+        assert (replayed.leg, replayed.legs) == (0, 1)
+
+
+def test_viewers_and_replay_see_each_leg_in_turn(flown: Any) -> None:
+    run: Flown = flown("legs_survey.yaml")
+    snaps = _steered(run)
+    legs = [s.leg for s in snaps]
+    assert legs == sorted(legs) and set(legs) == {0, 1, 2}  # in turn, each one
+    for snap in snaps:
+        assert snap.legs == 3
+        assert snap.target == run.mission.route[snap.leg].position
+    firsts = [snaps[legs.index(k)] for k in range(3)]
+    lasts = [snaps[len(legs) - 1 - legs[::-1].index(k)] for k in range(3)]
+    for flew, replayed in zip(firsts + lasts, _replayed(run, firsts + lasts), strict=True):
+        assert (replayed.leg, replayed.legs) == (flew.leg, 3), flew.t
+        assert replayed.target == flew.target
 
 
 class Boat:
