@@ -201,3 +201,63 @@ def test_history_rewinds_when_time_goes_back() -> None:
         history.add(fakes.snap(float(k)))
     history.add(fakes.snap(4.5))
     assert history.message()["t_s"] == [0.0, 1.0, 2.0, 3.0, 4.0, 4.5]
+
+
+def _raw(path: str) -> dict[str, object]:
+    loaded: dict[str, object] = yaml.safe_load((fakes.ROOT / "missions" / path).read_text())
+    return loaded
+
+
+def test_scene_lists_every_leg_and_keeps_the_first_target_for_older_readers() -> None:
+    mission = load_mission(fakes.ROOT / "missions/legs_survey.yaml")
+    scene = serialize.scene(mission)
+    validate(_strict(scene), "scene")
+    assert [leg["target_m"] for leg in scene["legs"]] == [[160, 40], [160, 160], [25, 25]]
+    assert [leg["approach_angle_rad"] for leg in scene["legs"]] == pytest.approx(
+        [0.0, math.pi / 2, 5 * math.pi / 4], abs=1e-5
+    )
+    assert all(leg["motion"] == "fixed" and leg["track_m"] == [] for leg in scene["legs"])
+    first = scene["legs"][0]
+    assert scene["target_m"] == first["target_m"]
+    assert scene["approach_angle_rad"] == first["approach_angle_rad"]
+    assert scene["reach_radius_m"] == first["reach_radius_m"]
+
+
+def test_scene_says_how_each_target_moves() -> None:
+    track = serialize.scene(load_mission(fakes.ROOT / "missions/moving_target.yaml"))
+    validate(_strict(track), "scene")
+    (leg,) = track["legs"]
+    assert leg["motion"] == "track" and leg["target_m"] == [100, 60]
+    assert leg["track_m"][1] == [205, 60] and len(leg["track_m"]) == 5
+    raw = _raw("line_formation.yaml")
+    aim = dict(raw["target"])  # type: ignore[call-overload]
+    legs = [
+        {**aim, "velocity": [3.0, -1.0]},
+        {"follow": {"link": "udpin://127.0.0.1:15600", "system_id": 42},
+         "approach_angle": "0deg", "reach_radius": 10.0},
+    ]  # fmt: skip
+    raw.pop("target")
+    scene = serialize.scene(Mission.model_validate({**raw, "legs": legs}))
+    validate(_strict(scene), "scene")
+    moving, followed = scene["legs"]
+    assert moving["motion"] == "velocity" and moving["velocity_m_s"] == [3.0, -1.0]
+    assert followed["motion"] == "follow" and followed["target_m"] is None
+
+
+def test_snapshot_carries_the_flown_legs_target_now() -> None:
+    snap = fakes.snap(4.0)
+    moving = SwarmSnapshot(
+        t=4.0, phase="hold", leader_vehicle_id=1, formation_error=0.2, distance_to_target=1.0,
+        alpha=0.0, target=(112.0004, 60.5), target_velocity=(3.0, 0.0), leg=1, legs=3,
+    )  # fmt: skip
+    message = _strict(serialize.snapshot(moving))
+    validate(message, "snapshot")
+    assert isinstance(message, dict)
+    assert message["target_m"] == [112.0, 60.5]
+    assert message["target_velocity_m_s"] == [3.0, 0.0]
+    assert (message["leg"], message["leg_count"]) == (1, 3)
+    # a snapshot that names no target (a followed one not heard yet): unknown, one leg
+    unknown = serialize.snapshot(snap)
+    validate(_strict(unknown), "snapshot")
+    assert unknown["target_m"] == [None, None] and unknown["target_velocity_m_s"] == [0.0, 0.0]
+    assert (unknown["leg"], unknown["leg_count"]) == (0, 1)

@@ -98,6 +98,37 @@ def test_the_snapshot_comes_back_from_its_messages() -> None:
     assert serialize.snapshot(back) == serialize.snapshot(snap)
 
 
+def test_formation_carries_the_leg_and_the_target_where_it_is_now() -> None:
+    snap = dataclasses.replace(
+        fakes.snap(9.0), target=(131.5, 60.0), target_velocity=(3.0, 0.0), leg=1, legs=3
+    )
+    message = payloads.formation(snap)
+    validate(heard("formation", message))
+    assert message["target_m"] == [131.5, 60.0]
+    assert message["target_velocity_m_s"] == [3.0, 0.0]
+    assert (message["leg"], message["leg_count"]) == (1, 3)
+    # the fields every older subscriber reads are still there, unchanged
+    assert message["distance_to_target_m"] == serialize.snapshot(snap)["distance_to_target_m"]
+    states = [payloads.state(snap, v, GEO) for v in snap.vehicles]
+    back = payloads.swarm_snapshot(message, states)
+    assert (back.target, back.target_velocity, back.leg, back.legs) == (
+        (131.5, 60.0), (3.0, 0.0), 1, 3
+    )  # fmt: skip
+
+
+def test_a_formation_from_an_older_publisher_still_validates_and_reads_back() -> None:
+    """A publisher older than legs sends no target, leg or leg count: a remote dashboard
+    takes its messages as one leg with its target unknown (the page draws the scene's)."""
+    snap = fakes.snap(2.0)
+    old = payloads.formation(snap)
+    for key in ("target_m", "target_velocity_m_s", "leg", "leg_count"):
+        del old[key]
+    validate(heard("formation", old))
+    back = payloads.swarm_snapshot(old, [payloads.state(snap, v, GEO) for v in snap.vehicles])
+    assert all(math.isnan(c) for c in back.target)
+    assert (back.target_velocity, back.leg, back.legs) == ((0.0, 0.0), 0, 1)
+
+
 _reals = st.floats(allow_nan=True, allow_infinity=True, width=64)
 _fraction = st.one_of(st.none(), st.floats(0.0, 1.0))
 _terms = st.sampled_from(TERMS)
@@ -122,15 +153,25 @@ def _vehicles(draw: st.DrawFn) -> VehicleView:
 
 
 @settings(max_examples=150, deadline=None)
-@given(st.lists(_vehicles(), max_size=4), _reals, st.one_of(st.none(), st.integers(1, 9)))
+@given(
+    st.lists(_vehicles(), max_size=4),
+    _reals,
+    st.one_of(st.none(), st.integers(1, 9)),
+    st.tuples(_reals, _reals, _reals, _reals),
+    st.integers(0, 20),
+)
 def test_any_snapshot_comes_back_as_it_was_serialised(
-    vehicles: list[VehicleView], t: float, leader: int | None
+    vehicles: list[VehicleView],
+    t: float,
+    leader: int | None,
+    aim: tuple[float, float, float, float],
+    leg: int,
 ) -> None:
     """The reader (vehicle_view) and the writer (serialize.vehicle) cannot drift apart."""
     snap = SwarmSnapshot(
         t=t, phase="formation", leader_vehicle_id=leader, formation_error=t,
         distance_to_target=1.0, alpha=t, vehicles=tuple(vehicles), message="m",
-        nodes=((t, 1.0),),
+        nodes=((t, 1.0),), target=aim[:2], target_velocity=aim[2:], leg=leg, legs=leg + 1,
     )  # fmt: skip
     states = [payloads.state(snap, v, GEO) for v in snap.vehicles]
     back = payloads.swarm_snapshot(payloads.formation(snap), states)
