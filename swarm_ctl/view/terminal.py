@@ -48,12 +48,15 @@ def _speed(v: VehicleView) -> float:
 
 
 def header(snap: SwarmSnapshot) -> Text:
-    """The status line: phase, time, leader, formation error, target, α, last message."""
+    """The status line: phase, time, leader, formation error, the leg (of several),
+    target, α, last message."""
     leader = _DASH if snap.leader_vehicle_id is None else str(snap.leader_vehicle_id)
     text = Text()
     text.append(f" {snap.phase.upper()} ", style="bold reverse")
     text.append(f"  t {snap.t:.1f} s  leader {leader}")
     text.append(f"  formation error {_num(snap.formation_error, '.2f', ' m')}")
+    if snap.legs > 1:
+        text.append(f"  leg {snap.leg + 1}/{snap.legs}")
     text.append(f"  to target {_num(snap.distance_to_target, '.1f', ' m')}")
     text.append(f"  α {_num(math.degrees(snap.alpha), '.1f', '°')}")
     if snap.message:
@@ -150,7 +153,8 @@ def plain_line(snap: SwarmSnapshot) -> str:
     line = (
         f"t={snap.t:.1f}s phase={snap.phase} leader={leader} "
         f"err={_num(snap.formation_error, '.2f', 'm')} "
-        f"dist={_num(snap.distance_to_target, '.1f', 'm')} "
+        + (f"leg={snap.leg + 1}/{snap.legs} " if snap.legs > 1 else "")
+        + f"dist={_num(snap.distance_to_target, '.1f', 'm')} "
         f"alpha={_num(math.degrees(snap.alpha), '.1f', 'deg')} "
         f"link={ok}/{len(snap.vehicles)} dropped={dropped}"
     )

@@ -147,6 +147,14 @@ def test_plain_line_is_one_ascii_line() -> None:
     assert "\n" not in line
 
 
+def test_a_mission_of_several_legs_shows_the_leg_flown() -> None:
+    several = snapshot(SMALL, leg=1, legs=3, message="")
+    assert "leg 2/3  to target 312.4 m" in text_of(render(several)).splitlines()[0]
+    assert "err=1.23m leg=2/3 dist=312.4m" in plain_line(several)
+    one = snapshot(SMALL, message="")  # one leg: nothing to say
+    assert "leg" not in text_of(render(one)).splitlines()[0] and "leg" not in plain_line(one)
+
+
 class Clock:
     def __init__(self) -> None:
         self.now = 0.0

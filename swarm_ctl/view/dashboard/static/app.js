@@ -646,7 +646,10 @@
       for (const n of frame.nodes_m) if (finite(n[0]) && finite(n[1])) pts.push(n);
     }
     if (scene) {
-      for (const t of sceneTargets()) pts.push([t.x - t.r, t.y - t.r], [t.x + t.r, t.y + t.r]);
+      const live = liveTarget();
+      const targets = sceneTargets();
+      if (live) targets.push({ x: live.x, y: live.y, r: live.r || 0 });
+      for (const t of targets) pts.push([t.x - t.r, t.y - t.r], [t.x + t.r, t.y + t.r]);
       if (pts.length <= 2) {
         pts.push([0, 0]);
         for (const o of scene.obstacles) {
