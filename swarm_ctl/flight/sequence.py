@@ -92,6 +92,7 @@ class Flight:
             if leg.follow is not None
         }
         self.target_lost = False  # the followed target's source is silent: holding
+        self.route_started = False  # the first leg began (its target moves from then on)
         self.tick = FormationTick(
             self.params, self.envelope, self.dt, lead=self.settings.response_time
         )
@@ -411,6 +412,7 @@ class Flight:
                     self._climb_tick(pos, alt)
                 else:  # the formation's first tick is this one: no phase without a law
                     self.route.start(t)
+                    self.route_started = True
                     self.result.legs = self.route.summary()
                     self._set_phase(Phase.FORMATION, leg=0)
                     self.v_cmd = np.where(self.active[:, None], self.fleet.vel, 0.0)
@@ -667,6 +669,8 @@ class Flight:
         live = source.state(now, math.inf) if source is not None else None
         state = self.route.target(now, live)
         if state is None:  # a fixed target
+            return self.route.leg.params.target, (0.0, 0.0)
+        if not self.route_started and live is None:  # it waits where it starts
             return self.route.leg.params.target, (0.0, 0.0)
         (x, y), (vx, vy) = state.position.tolist(), state.velocity.tolist()
         return (x, y), (vx, vy)

@@ -134,6 +134,10 @@ def test_viewers_and_replay_see_the_moving_target_where_it_is(flown: Any) -> Non
     motion = run.mission.route[0].motion
     assert motion is not None
     start = next(e["t"] for e in run.of("phase") if e["phase"] == "formation")
+    before = [s for s in run.seen.snapshots if s.phase in ("arm", "climb")]
+    assert before, "the viewers saw the climb"
+    for snap in before:  # the track starts with the formation: it waits at its start
+        assert (snap.target, snap.target_velocity) == (run.mission.route[0].start, (0.0, 0.0))
     snaps = _steered(run)
     assert len(snaps) > 20
     for snap in snaps:
