@@ -245,7 +245,7 @@ def test_a_followed_target_is_tracked_and_its_loss_holds_the_swarm(tmp_path: Pat
     outcome = asyncio.run(both())
     log = outcome.log_dir
     events = [json.loads(line) for line in (log / "events.jsonl").read_text().splitlines()]
-    run = Flown(mission, outcome, read_trajectory(log / "trajectory.csv"), events)
+    run = Flown(mission, outcome, read_trajectory(log / "trajectory.csv"), events, recorder)
     _assert_kept_its_promise(run)
     lost, found = run.of("target_lost"), run.of("target_found")
     assert len(lost) == 1 and len(found) == 2, (lost, found)  # found: before arming, again
@@ -257,3 +257,13 @@ def test_a_followed_target_is_tracked_and_its_loss_holds_the_swarm(tmp_path: Pat
     assert moved.max() < 2.0, moved.max()  # held while the boat drove on unseen
     # and it followed the boat: at the end the leader is with it, far east of the start
     assert run.traj.pos[-1, int(run.traj.leader[-1])][0] > 200.0
+    # the viewers saw the boat where it was reported, moving east (not the home the
+    # mission file gives a followed target), and the replay of the log agrees with them
+    snaps = [s for s in _steered(run) if s.t < t_lost or s.t > t_found + 1.0]
+    assert all(s.target[1] == pytest.approx(60.0, abs=0.1) for s in snaps)
+    assert snaps[-1].target[0] - snaps[0].target[0] > 50.0
+    assert all(s.target_velocity[0] == pytest.approx(2.0, abs=0.2) for s in snaps)
+    every = snaps[:: max(1, len(snaps) // 10)]
+    for flew, replayed in zip(every, _replayed(run, every), strict=True):
+        # replay interpolates the log's reports (one per trajectory sample)
+        assert replayed.target == pytest.approx(flew.target, abs=0.5), flew.t
