@@ -92,6 +92,7 @@ class Flight:
             if leg.follow is not None
         }
         self.target_lost = False  # the followed target's source is silent: holding
+        self.route_started = False  # the first leg began (its target moves from then on)
         self.tick = FormationTick(
             self.params, self.envelope, self.dt, lead=self.settings.response_time
         )
@@ -411,6 +412,7 @@ class Flight:
                     self._climb_tick(pos, alt)
                 else:  # the formation's first tick is this one: no phase without a law
                     self.route.start(t)
+                    self.route_started = True
                     self.result.legs = self.route.summary()
                     self._set_phase(Phase.FORMATION, leg=0)
                     self.v_cmd = np.where(self.active[:, None], self.fleet.vel, 0.0)
@@ -657,12 +659,21 @@ class Flight:
             self.log.flush()
             await asyncio.sleep(1.0 / SNAPSHOT_RATE)
 
-    def _target_now(self) -> tuple[float, float]:
-        """Where the target is now, for the viewers (a followed one: its last report)."""
+    def _target_now(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """Where the flown leg's target is now and how fast it moves, for the viewers
+        (a followed one: its last report; not heard yet: unknown, NaN)."""
         now = self.clock.now()
         source = self.sources.get(self.route.index)
+        if source is not None and not source.first.is_set():
+            return (math.nan, math.nan), (0.0, 0.0)
         live = source.state(now, math.inf) if source is not None else None
-        return self.route.target_position(now, live)
+        state = self.route.target(now, live)
+        if state is None:  # a fixed target
+            return self.route.leg.params.target, (0.0, 0.0)
+        if not self.route_started and live is None:  # it waits where it starts
+            return self.route.leg.params.target, (0.0, 0.0)
+        (x, y), (vx, vy) = state.position.tolist(), state.velocity.tolist()
+        return (x, y), (vx, vy)
 
     def _publish_snapshot(self) -> None:
         if self.viewers:
@@ -672,6 +683,7 @@ class Flight:
 
     def snapshot(self) -> SwarmSnapshot:
         """The swarm now, for the terminal, MQTT and the dashboard."""
+        target, target_velocity = self._target_now()
         return vehicle_views(
             self.fleet,
             self.swarm.vehicle_ids,
@@ -679,9 +691,12 @@ class Flight:
             link_timeout=self.settings.link_timeout,
             phase=str(self.phase),
             law=self.last.law if self.last is not None else None,
-            target=self._target_now(),
+            target=target,
             drops={d.index: d.reason for d in self.result.drops},
             message=self.journal.message,
             v_cmd=self.v_cmd,
             steering=self.phase in CONTROLLED,
+            target_velocity=target_velocity,
+            leg=self.route.index,
+            legs=len(self.route.legs),
         )
