@@ -20,6 +20,9 @@ from swarm_ctl.mavlink.fleet import BoolArray, FleetState
 OFFBOARD_MAIN_MODE, _ = px4_modes.encode("OFFBOARD")
 #: below this height above home (m) a vehicle PX4 reports on the ground never left it
 GROUND_ALT = 1.0
+#: when every vehicle falls silent at once, this many link timeouts pass before any is
+#: dropped (see :func:`silent`)
+COMMON_SILENCE_FACTOR = 3.0
 
 
 @dataclass(frozen=True)
@@ -47,7 +50,7 @@ def check(
     on_ground = (fleet.landed == mavlink2.MAV_LANDED_STATE_ON_GROUND) & (fleet.alt < GROUND_ALT)
     reasons = (
         # nothing heard for the mission's link timeout (vehicle time)
-        ("silent", ~fleet.link_ok(now, link_timeout)),
+        ("silent", silent(fleet, active, now, link_timeout)),
         # CRITICAL/EMERGENCY system status
         ("failsafe", fleet.failsafe()),
         # disarmed before it left the ground: PX4's COM_DISARM_PRFLT as the climb
@@ -74,3 +77,22 @@ def check(
             drops.append(Drop(int(i), int(vehicle_ids[int(i)]), now, detail, action))
         left &= ~bad
     return tuple(drops)
+
+
+def silent(fleet: FleetState, active: BoolArray, now: float, link_timeout: float) -> BoolArray:
+    """Vehicles not heard for ``link_timeout`` while another vehicle was heard since, or
+    for COMMON_SILENCE_FACTOR link timeouts when nobody was.
+
+    One vehicle going quiet while the others talk is that vehicle. Every vehicle going
+    quiet at the same moment has a common cause: a simulator the host stopped for a
+    moment (its vehicles' clocks stopped too, so none of them missed anything), the
+    controller's own link, one radio for the whole swarm. Dropping them all at once
+    would abort the mission over a stall; and if the link is really gone, PX4's own
+    offboard-loss failsafe (COM_OF_LOSS_T) has them, whatever we decide.
+    """
+    heard = fleet.heard
+    newest = float(np.max(heard[active])) if active.any() else -np.inf
+    quiet = (newest - heard) > link_timeout
+    if now - newest > COMMON_SILENCE_FACTOR * link_timeout:
+        quiet = np.ones_like(quiet)
+    return np.asarray(quiet & ~fleet.link_ok(now, link_timeout))

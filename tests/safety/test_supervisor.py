@@ -177,3 +177,18 @@ def test_disarmed_on_the_ground_is_not_disarmed_in_the_air(height: float, reason
     vehicles[0].heartbeat(armed=False)
     assert fleet.alt[0] == pytest.approx(height)
     assert drops(fleet) == {0: (reason, "")}
+
+
+def test_everyone_silent_at_once_waits_for_the_common_timeout() -> None:
+    """A simulator the host stopped for a moment (or one radio for the swarm) silences
+    every vehicle at once: nobody is dropped before COMMON_SILENCE_FACTOR link timeouts,
+    then everybody is; one vehicle silent while the others talk is dropped at once."""
+    factor = supervisor.COMMON_SILENCE_FACTOR
+    fleet, _ = flying(3, at=NOW - 2 * TIMEOUT)
+    assert drops(fleet) == {}
+    fleet, _ = flying(3, at=NOW - (factor + 0.5) * TIMEOUT)
+    assert drops(fleet) == {i: ("silent", "") for i in range(3)}
+    fleet, vehicles = flying(3, at=NOW - 2 * TIMEOUT)
+    vehicles[1].heartbeat()
+    vehicles[1].battery(CHARGE_OK)
+    assert drops(fleet) == {0: ("silent", ""), 2: ("silent", "")}

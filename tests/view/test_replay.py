@@ -128,19 +128,15 @@ def test_replay_plays_the_flight_back(log_dir: Path) -> None:
     assert all(not s.nodes for s in snaps if s.phase not in ("formation", "hold"))
 
 
-def test_time_base_is_the_vehicles_clock(log_dir: Path, default_flight: DefaultFlight) -> None:
+def test_time_base_is_the_vehicles_clock(log_dir: Path) -> None:
     """The tlog's wall stamps are mapped onto the vehicle clock by our TIMESYNC
     requests; the events' wall stamps land on their own ``t`` by the same rule."""
     log = read_log(log_dir)
     fit = log.clock
     assert fit.source == "timesync" and fit.anchors > 10
-    # the rate the stub's clock achieved (a loaded host slows it below the speed asked)
-    report = default_flight.outcome.stub_report
-    assert report is not None
-    assert fit.speed == pytest.approx(SITL_SPEED * report["realtime_factor"], rel=5e-3)
     # residual in vehicle seconds: the wall stamps jitter with the machine's load (times the
     # stub's speed); what matters is that a packet lands within half a control period
-    assert fit.residual < 0.025
+    assert fit.speed == pytest.approx(SITL_SPEED, rel=1e-4) and fit.residual < 0.025
     walls = np.array([e.wall for e in log.events])
     ts = np.array([e.t for e in log.events])
     assert np.abs(fit.vehicle(walls) - ts).max() < 1e-3 * SITL_SPEED + 0.01  # ms stamps
