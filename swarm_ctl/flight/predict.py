@@ -16,6 +16,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from swarm_ctl.control.target import TargetState
+
 FloatArray = NDArray[np.float64]
 
 #: Delays longer than this [s] are cut to it (a vehicle silent for that long has left
@@ -24,23 +26,30 @@ MAX_DELAY = 3.0
 
 
 class Predictor:
-    """The setpoints sent over the last :data:`MAX_DELAY` seconds, and the prediction."""
+    """The setpoints sent over the last :data:`MAX_DELAY` seconds, and the prediction.
+
+    The record is a ring of running sums of the setpoints sent (one row per period), so
+    a tick costs O(N) whatever the delays: the setpoints sent over the last m periods are
+    the difference of two rows, not a sum over the history.
+    """
 
     def __init__(self, tau: float, dt: float) -> None:
         self.tau = tau
         self.dt = dt
         self._slots = math.ceil(MAX_DELAY / dt) + 1
-        self._sent: FloatArray | None = None  # (slots, N, 2), newest first
-        self._count = 0
+        self._sums: FloatArray | None = None  # (slots + 1, N, 2) running sums, a ring
+        self._head = 0  # the row of the newest sum
+        self._count = 0  # periods recorded (at most slots)
 
     def record(self, v_sent: FloatArray) -> None:
         """The setpoints streamed during the period that ends now."""
         v = np.nan_to_num(np.asarray(v_sent, dtype=np.float64))
-        if self._sent is None or self._sent.shape[1:] != v.shape:
-            self._sent = np.zeros((self._slots, *v.shape))
-            self._count = 0
-        self._sent = np.roll(self._sent, 1, axis=0)
-        self._sent[0] = v
+        if self._sums is None or self._sums.shape[1:] != v.shape:
+            self._sums = np.zeros((self._slots + 1, *v.shape))
+            self._head = self._count = 0
+        newest = self._sums[self._head] + v
+        self._head = (self._head + 1) % len(self._sums)
+        self._sums[self._head] = newest
         self._count = min(self._count + 1, self._slots)
 
     def predict(
@@ -55,22 +64,31 @@ class Predictor:
         if delay is None:
             return ahead
         d = np.clip(np.nan_to_num(np.asarray(delay, dtype=np.float64)), 0.0, MAX_DELAY)
-        if self._sent is None or self._count == 0:
+        if self._sums is None or self._count == 0:
             return ahead + d[:, None] * v
         return ahead + self._travel(d, v)
+
+    def predict_target(self, target: TargetState | None) -> TargetState | None:
+        """The target where it will be as far ahead as the vehicles are seen, p_t + τ·v_t
+        (None: the fixed target, which goes nowhere)."""
+        if target is None or not self.tau:
+            return target
+        return TargetState(target.position + self.tau * target.velocity, target.velocity)
 
     def _travel(self, delay: FloatArray, v: FloatArray) -> FloatArray:
         """∫ v_sent over the last ``delay`` seconds per vehicle (periods beyond the record
         at the oldest recorded setpoint)."""
-        assert self._sent is not None
-        sent = self._sent[: self._count]
+        assert self._sums is not None
+        sums, size = self._sums, len(self._sums)
         periods = delay / self.dt
         whole = np.minimum(np.floor(periods).astype(np.int64), self._count)
         part = periods - whole  # beyond the record too, when whole == count
-        cum = np.concatenate((np.zeros((1, *sent.shape[1:])), np.cumsum(sent, axis=0)))
         rows = np.arange(v.shape[0])
-        nxt = sent[np.minimum(whole, self._count - 1), rows]
-        return (cum[whole, rows] + part[:, None] * nxt) * self.dt
+        newest = sums[self._head]
+        recent = newest - sums[(self._head - whole) % size, rows]  # the last `whole` periods
+        j = np.minimum(whole, self._count - 1)  # the period before them (newest first)
+        nxt = sums[(self._head - j) % size, rows] - sums[(self._head - j - 1) % size, rows]
+        return (recent + part[:, None] * nxt) * self.dt
 
 
 #: How long PX4 keeps flying its last setpoint after the offboard stream stops before it

@@ -89,9 +89,7 @@ class FormationTick:
         self.predictor.record(v_prev)
         seen, seen_vel = self.estimate.update(t, pos, v_prev if vel is None else vel, sample_time)
         ahead = self.predictor.predict(seen, None if vel is None else seen_vel, delay)
-        if target is not None and self.predictor.tau:
-            target = TargetState(target.position + self.predictor.tau * target.velocity,
-                                 target.velocity)  # fmt: skip
+        target = self.predictor.predict_target(target)
         law, self.memory = self.controller.step(self.memory, ahead, damping, active, t, target)
         v = integrate_setpoint(v_prev, law.u, self.dt, self.params)
         if self.envelope is None:

@@ -61,3 +61,24 @@ def test_delays_are_capped() -> None:
         p.record(np.array([[1.0, 0.0]]))
     out = p.predict(np.zeros((1, 2)), np.zeros((1, 2)), np.array([60.0]))
     np.testing.assert_allclose(out, [[MAX_DELAY, 0.0]])
+
+
+def test_travel_is_the_sum_of_the_setpoints_sent_past_the_ring_wrap() -> None:
+    """Long after the record has wrapped round, the travel over each vehicle's delay is
+    the plain sum of the setpoints sent in its last periods (the part-period at the next
+    older one), also beyond the record."""
+    dt, rng = 0.05, np.random.default_rng(3)
+    p, sent = Predictor(0.0, dt), []
+    for _ in range(500):  # ~8 times round the ring
+        v = rng.normal(size=(4, 2)) * 5.0
+        p.record(v)
+        sent.append(v)
+    delay = np.array([0.0, 0.37, 2.0, MAX_DELAY])
+    pos, vel = np.zeros((4, 2)), rng.normal(size=(4, 2))
+    kept = sent[-p._slots :][::-1]  # newest first, what the record holds
+    want = np.zeros((4, 2))
+    for i, d in enumerate(delay):
+        whole = min(int(d / dt), len(kept))
+        want[i] = sum((kept[k][i] for k in range(whole)), np.zeros(2)) * dt
+        want[i] += (d / dt - whole) * kept[min(whole, len(kept) - 1)][i] * dt
+    np.testing.assert_allclose(p.predict(pos, vel, delay), want, atol=1e-9)
