@@ -526,12 +526,19 @@ class Flight:
     def _altitude_rate(self, alt: FloatArray) -> FloatArray:
         return altitude_rate(self.alt_sp, alt, self.settings.max_climb)
 
+    def _last_report(self, t: float) -> TargetState | None:
+        """The flown leg's followed target as last reported (None: not followed, or not
+        heard yet)."""
+        source = self.sources.get(self.route.index)
+        if source is None or not source.first.is_set():
+            return None
+        return source.state(t, math.inf)
+
     def _next_target(self, t: float) -> TargetState | None:
         """The new leg's target where it is now (a followed one: its last report)."""
-        source = self.sources.get(self.route.index)
-        if source is None:
-            return self.route.target(t)
-        return source.state(t, math.inf) if source.first.is_set() else None
+        if self.route.index in self.sources:
+            return self._last_report(t)
+        return self.route.target(t)
 
     def _formation_tick(
         self, t: float, pos: FloatArray, alt: FloatArray, dt: float,
@@ -663,10 +670,9 @@ class Flight:
         """Where the flown leg's target is now and how fast it moves, for the viewers
         (a followed one: its last report; not heard yet: unknown, NaN)."""
         now = self.clock.now()
-        source = self.sources.get(self.route.index)
-        if source is not None and not source.first.is_set():
+        live = self._last_report(now)
+        if live is None and self.route.index in self.sources:  # not heard yet
             return (math.nan, math.nan), (0.0, 0.0)
-        live = source.state(now, math.inf) if source is not None else None
         state = self.route.target(now, live)
         if state is None:  # a fixed target
             return self.route.leg.params.target, (0.0, 0.0)
