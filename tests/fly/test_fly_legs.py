@@ -20,6 +20,7 @@ import yaml
 from pymavlink.dialects.v20 import common as mavlink2
 
 from swarm_ctl.flight.outcome import Exit
+from swarm_ctl.flight.sequence import SNAPSHOT_RATE
 from swarm_ctl.mavlink.geo import MapProjection
 from swarm_ctl.mission import Mission, load_mission
 from swarm_ctl.record.trajectory import Trajectory, read_trajectory
@@ -150,8 +151,12 @@ def test_viewers_and_replay_see_the_moving_target_where_it_is(flown: Any) -> Non
         assert (snap.leg, snap.legs) == (0, 1)
     # it drove east and turned north: the viewers saw it move far from where it began
     first, last = snaps[0].target, snaps[-1].target
-    # (the first snapshot comes within one snapshot period, 0.2 s at 3 m/s)
-    assert first == pytest.approx(run.mission.route[0].start, abs=0.6)
+    # the first steered snapshot comes within a snapshot period or two (the viewers get
+    # SNAPSHOT_RATE a wall second: SPEED / SNAPSHOT_RATE vehicle seconds apart), so
+    # the target is still that close to where the track starts (3 m/s)
+    period = SPEED / SNAPSHOT_RATE
+    assert snaps[0].t - start <= 2 * period
+    assert first == pytest.approx(run.mission.route[0].start, abs=3.0 * 2 * period)
     assert last[0] == pytest.approx(220.0) and last[1] > 75.0, last
     every = snaps[:: max(1, len(snaps) // 15)]
     for flew, replayed in zip(every, _replayed(run, every), strict=True):
